@@ -1,0 +1,254 @@
+"""The typed, immutable AST of Karel programs.
+
+Every node is a frozen, slotted dataclass with value equality, so programs are hashable: a
+return can be cached on the program itself and duplicates found with a set. Children are
+tuples. Node fields are validated at construction, with a message that says how to fix them.
+
+The node kinds, in one list: `Program`, `ComposedProgram` (a sequence of programs run one after
+another, the form HPRL outputs); the statements `Action`, `While`, `Repeat`, `If`, `IfElse`; the
+conditions `Perception` and `Not`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from dataclasses import dataclass
+from typing import ClassVar, TypeAlias
+
+from karel_lang.errors import KarelValueError
+
+__all__ = [
+    "MAX_REPEAT",
+    "MIN_REPEAT",
+    "Action",
+    "ActionKind",
+    "ComposedProgram",
+    "Cond",
+    "If",
+    "IfElse",
+    "Node",
+    "Not",
+    "Perception",
+    "PerceptionKind",
+    "Program",
+    "Repeat",
+    "Stmt",
+    "While",
+]
+
+MIN_REPEAT = 0
+MAX_REPEAT = 19
+
+
+class ActionKind(enum.Enum):
+    """The five actions, declared in the world's action order (SPEC §1.2): `index` is that order."""
+
+    MOVE = "move"
+    TURN_LEFT = "turnLeft"
+    TURN_RIGHT = "turnRight"
+    PICK_MARKER = "pickMarker"
+    PUT_MARKER = "putMarker"
+
+    @property
+    def index(self) -> int:
+        """The world's action index: 0 move, 1 turnLeft, 2 turnRight, 3 pickMarker, 4 putMarker."""
+        return _ACTION_INDEX[self]
+
+
+class PerceptionKind(enum.Enum):
+    """The five perceptions; `index` is their order here (front, left, right, markers, none)."""
+
+    FRONT_IS_CLEAR = "frontIsClear"
+    LEFT_IS_CLEAR = "leftIsClear"
+    RIGHT_IS_CLEAR = "rightIsClear"
+    MARKERS_PRESENT = "markersPresent"
+    NO_MARKERS_PRESENT = "noMarkersPresent"
+
+    @property
+    def index(self) -> int:
+        return _PERCEPTION_INDEX[self]
+
+
+_ACTION_INDEX = {kind: i for i, kind in enumerate(ActionKind)}
+_PERCEPTION_INDEX = {kind: i for i, kind in enumerate(PerceptionKind)}
+
+
+@dataclass(frozen=True, slots=True)
+class Node:
+    """Base of all AST nodes. Subclasses declare their children as dataclass fields."""
+
+    # Names of the fields that hold child nodes (a node or a tuple of nodes), in order.
+    child_fields: ClassVar[tuple[str, ...]] = ()
+
+    def __str__(self) -> str:
+        from karel_lang.printer import to_line
+
+        return to_line(self)
+
+
+def _as_body(node: Node, name: str, value: object) -> None:
+    """Coerce a body to a non-empty tuple of statements, or raise with a clear message."""
+    if isinstance(value, list):
+        value = tuple(value)
+        object.__setattr__(node, name, value)
+    if not isinstance(value, tuple):
+        raise KarelValueError(
+            f"{type(node).__name__}.{name} must be a tuple of statements, got {type(value).__name__}"
+        )
+    if not value:
+        raise KarelValueError(
+            f"{type(node).__name__}.{name} is empty; Karel bodies hold at least one statement"
+        )
+    for item in value:
+        if not isinstance(item, _STATEMENT_TYPES):
+            raise KarelValueError(
+                f"{type(node).__name__}.{name} holds {item!r}, which is not a statement "
+                "(Action, While, Repeat, If or IfElse)"
+            )
+
+
+def _check_cond(node: Node, value: object) -> None:
+    if not isinstance(value, (Perception, Not)):
+        raise KarelValueError(
+            f"{type(node).__name__}.cond must be a Perception or Not(Perception), got {value!r}"
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Perception(Node):
+    kind: PerceptionKind
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.kind, PerceptionKind):
+            raise KarelValueError(f"Perception.kind must be a PerceptionKind, got {self.kind!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class Not(Node):
+    """`not c( perception c)`; negation applies to a perception only, it never nests."""
+
+    perception: Perception
+    child_fields: ClassVar[tuple[str, ...]] = ("perception",)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.perception, Perception):
+            raise KarelValueError(
+                f"Not wraps a Perception only (negation does not nest), got {self.perception!r}"
+            )
+
+
+Cond: TypeAlias = Perception | Not
+
+
+@dataclass(frozen=True, slots=True)
+class Action(Node):
+    kind: ActionKind
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.kind, ActionKind):
+            raise KarelValueError(f"Action.kind must be an ActionKind, got {self.kind!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class While(Node):
+    cond: Cond
+    body: tuple[Stmt, ...]
+    child_fields: ClassVar[tuple[str, ...]] = ("cond", "body")
+
+    def __post_init__(self) -> None:
+        _check_cond(self, self.cond)
+        _as_body(self, "body", self.body)
+
+
+@dataclass(frozen=True, slots=True)
+class Repeat(Node):
+    count: int
+    body: tuple[Stmt, ...]
+    child_fields: ClassVar[tuple[str, ...]] = ("body",)
+
+    def __post_init__(self) -> None:
+        if (
+            not isinstance(self.count, int)
+            or isinstance(self.count, bool)
+            or not MIN_REPEAT <= self.count <= MAX_REPEAT
+        ):
+            raise KarelValueError(
+                f"Repeat count must be an integer in {MIN_REPEAT}..{MAX_REPEAT}, got {self.count!r}"
+            )
+        _as_body(self, "body", self.body)
+
+
+@dataclass(frozen=True, slots=True)
+class If(Node):
+    cond: Cond
+    body: tuple[Stmt, ...]
+    child_fields: ClassVar[tuple[str, ...]] = ("cond", "body")
+
+    def __post_init__(self) -> None:
+        _check_cond(self, self.cond)
+        _as_body(self, "body", self.body)
+
+
+@dataclass(frozen=True, slots=True)
+class IfElse(Node):
+    cond: Cond
+    then_body: tuple[Stmt, ...]
+    else_body: tuple[Stmt, ...]
+    child_fields: ClassVar[tuple[str, ...]] = ("cond", "then_body", "else_body")
+
+    def __post_init__(self) -> None:
+        _check_cond(self, self.cond)
+        _as_body(self, "then_body", self.then_body)
+        _as_body(self, "else_body", self.else_body)
+
+
+Stmt: TypeAlias = Action | While | Repeat | If | IfElse
+_STATEMENT_TYPES = (Action, While, Repeat, If, IfElse)
+
+
+@dataclass(frozen=True, slots=True)
+class Program(Node):
+    """`DEF run m( body m)`."""
+
+    body: tuple[Stmt, ...]
+    child_fields: ClassVar[tuple[str, ...]] = ("body",)
+
+    def __post_init__(self) -> None:
+        _as_body(self, "body", self.body)
+
+
+@dataclass(frozen=True, slots=True)
+class ComposedProgram(Node):
+    """Programs executed one after another from the state the previous one left (HPRL)."""
+
+    programs: tuple[Program, ...]
+    child_fields: ClassVar[tuple[str, ...]] = ("programs",)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.programs, list):
+            object.__setattr__(self, "programs", tuple(self.programs))
+        if not isinstance(self.programs, tuple) or not self.programs:
+            raise KarelValueError("ComposedProgram.programs must be a non-empty tuple of Programs")
+        for item in self.programs:
+            if not isinstance(item, Program):
+                raise KarelValueError(f"ComposedProgram holds {item!r}, which is not a Program")
+
+
+NODE_TYPES: tuple[type[Node], ...] = (
+    Program,
+    ComposedProgram,
+    Action,
+    While,
+    Repeat,
+    If,
+    IfElse,
+    Perception,
+    Not,
+)
+
+# Make sure every subclass declares its node-valued fields; a typo here would silently hide
+# children from every traversal.
+for _cls in NODE_TYPES:
+    _names = {f.name for f in dataclasses.fields(_cls)}
+    assert set(_cls.child_fields) <= _names, _cls

@@ -1,0 +1,67 @@
+"""The error hierarchy: everything the package raises on bad user input is a `KarelError`."""
+
+from __future__ import annotations
+
+__all__ = ["KarelError", "KarelSyntaxError", "KarelValueError", "VocabularyError"]
+
+
+class KarelError(Exception):
+    """Base class of every error this package raises on bad input."""
+
+
+class KarelValueError(KarelError, ValueError):
+    """A value outside what the language or a setting allows (e.g. a repeat count of 25)."""
+
+
+class VocabularyError(KarelValueError):
+    """A program uses a token that a vocabulary cannot express (e.g. `R=7` in `hprl`)."""
+
+
+class KarelSyntaxError(KarelError):
+    """A program text that does not parse.
+
+    Carries the position (1-based line and column), the offending token (or `None` at end of
+    input), the tokens that would have been accepted there, and a caret context.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        line: int,
+        column: int,
+        token: str | None,
+        expected: tuple[str, ...] = (),
+        context: str = "",
+        filename: str | None = None,
+    ) -> None:
+        self.message = message
+        self.line = line
+        self.column = column
+        self.token = token
+        self.expected = expected
+        self.context = context
+        self.filename = filename
+        super().__init__(self.__str__())
+
+    def with_filename(self, filename: str) -> KarelSyntaxError:
+        """The same error, reported against `filename`."""
+        return KarelSyntaxError(
+            self.message,
+            line=self.line,
+            column=self.column,
+            token=self.token,
+            expected=self.expected,
+            context=self.context,
+            filename=filename,
+        )
+
+    def location(self) -> str:
+        where = f"{self.line}:{self.column}"
+        return f"{self.filename}:{where}" if self.filename else where
+
+    def __str__(self) -> str:
+        text = f"{self.location()}: {self.message}"
+        if self.context:
+            text += "\n" + self.context
+        return text

@@ -1,0 +1,130 @@
+"""The one traversal mechanism: generic children/replace over dataclass fields, and a visitor base.
+
+Everything that walks programs (printers, metrics, compilers, mutation operators) goes through
+`children`, `replace`, `iter_nodes` or `Visitor`. All of them are iterative, so a program nested
+1,000 levels deep is walked without touching Python's recursion limit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterator
+from typing import Any, Generic, TypeVar
+
+from karel_lang.ast import Node
+
+__all__ = ["Transformer", "Visitor", "children", "iter_nodes", "replace"]
+
+R = TypeVar("R")
+N = TypeVar("N", bound=Node)
+
+
+def children(node: Node) -> tuple[Node, ...]:
+    """The child nodes of `node`, in field order, with tuple fields flattened."""
+    out: list[Node] = []
+    for name in node.child_fields:
+        value = getattr(node, name)
+        if isinstance(value, tuple):
+            out.extend(value)
+        else:
+            out.append(value)
+    return tuple(out)
+
+
+def replace(node: N, **changes: Any) -> N:
+    """A copy of `node` with some fields replaced (validated like any new node)."""
+    return dataclasses.replace(node, **changes)
+
+
+def iter_nodes(node: Node) -> Iterator[Node]:
+    """All nodes of the tree rooted at `node`, in pre-order (a node before its children)."""
+    stack = [node]
+    while stack:
+        current = stack.pop()
+        yield current
+        stack.extend(reversed(children(current)))
+
+
+class Visitor(Generic[R]):
+    """Bottom-up visitor with `visit_<NodeClass>` dispatch and a `generic_visit` fallback.
+
+    A handler receives the node and then, one argument per child field in declaration order,
+    the results already computed for that field's children: a single result for a node field,
+    a tuple of results for a tuple field. For example::
+
+        class CountActions(Visitor[int]):
+            def visit_Action(self, node):
+                return 1
+
+            def generic_visit(self, node, *fields):
+                return sum(sum(f) if isinstance(f, tuple) else f for f in fields)
+
+    The walk is iterative (an explicit stack), so deep programs never hit the recursion limit.
+    """
+
+    def visit(self, node: Node) -> R:
+        results: list[R] = []
+        # (node, expanded): children are pushed after a node is first seen, so they are done
+        # (their results on `results`) by the time the node is popped the second time.
+        stack: list[tuple[Node, bool]] = [(node, False)]
+        while stack:
+            current, expanded = stack.pop()
+            if not expanded:
+                stack.append((current, True))
+                stack.extend((child, False) for child in reversed(children(current)))
+                continue
+            fields = self._collect_fields(current, results)
+            handler: Callable[..., R] = getattr(
+                self, "visit_" + type(current).__name__, self.generic_visit
+            )
+            results.append(handler(current, *fields))
+        return results[0]
+
+    @staticmethod
+    def _collect_fields(node: Node, results: list[R]) -> list[Any]:
+        """Pop the results of `node`'s children off `results`, grouped by field."""
+        sizes = []
+        for name in node.child_fields:
+            value = getattr(node, name)
+            sizes.append(len(value) if isinstance(value, tuple) else -1)
+        total = sum(1 if size < 0 else size for size in sizes)
+        flat = results[len(results) - total :] if total else []
+        del results[len(results) - total :]
+        fields: list[Any] = []
+        position = 0
+        for size in sizes:
+            if size < 0:
+                fields.append(flat[position])
+                position += 1
+            else:
+                fields.append(tuple(flat[position : position + size]))
+                position += size
+        return fields
+
+    def generic_visit(self, node: Node, *fields: Any) -> R:
+        raise NotImplementedError(
+            f"{type(self).__name__} has no visit_{type(node).__name__} and no generic_visit"
+        )
+
+
+class Transformer(Visitor[Node]):
+    """A visitor that rebuilds the tree; override `visit_<NodeClass>` to change some nodes.
+
+    The default rebuilds each node from its (possibly transformed) children, reusing the node
+    itself when nothing below it changed.
+    """
+
+    def generic_visit(self, node: Node, *fields: Any) -> Node:
+        changes = {
+            name: value
+            for name, value in zip(node.child_fields, fields, strict=True)
+            if not _same(value, getattr(node, name))
+        }
+        return replace(node, **changes) if changes else node
+
+
+def _same(new: Any, old: Any) -> bool:
+    """Identity, element-wise for tuples (value equality would recurse through the tree)."""
+    if isinstance(old, tuple):
+        return len(new) == len(old) and all(a is b for a, b in zip(new, old, strict=True))
+    return new is old
