@@ -94,7 +94,8 @@ def _as_body(node: Node, name: str, value: object) -> None:
         object.__setattr__(node, name, value)
     if not isinstance(value, tuple):
         raise KarelValueError(
-            f"{type(node).__name__}.{name} must be a tuple of statements, got {type(value).__name__}"
+            f"{type(node).__name__}.{name} must be a tuple of statements, "
+            f"got {type(value).__name__}"
         )
     if not value:
         raise KarelValueError(

@@ -206,9 +206,7 @@ def _parse(text: str, start: str, filename: str | None) -> object:
         at_end = token.type == _END
         position = len(text.rstrip()) if at_end else token.start_pos
         expected = set(unexpected.interactive_parser.accepts())
-        raise _error(
-            text, position, None if at_end else str(token), expected, filename
-        ) from None
+        raise _error(text, position, None if at_end else str(token), expected, filename) from None
     except UnexpectedInput as unexpected:  # any other lark input error: report, never leak
         position = getattr(unexpected, "pos_in_stream", 0) or 0
         raise _error(text, position, None, set(), filename) from None

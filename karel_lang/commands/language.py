@@ -27,7 +27,7 @@ def read_text_file(path: str) -> str:
         raise KarelError(f"{path}: not UTF-8 text (byte {error.start})") from None
 
 
-def read_program_file(path: str):  # noqa: ANN201 - Program | ComposedProgram
+def read_program_file(path: str):
     """Parse the program file at `path`; syntax errors carry the file name."""
     text = read_text_file(path)
     try:

@@ -1,0 +1,181 @@
+"""The strategy API: the protocol every synthesis method implements, its typed result, a registry.
+
+A strategy is a class with a frozen `Config` dataclass, built with the search problem, the shared
+budgeted evaluator and a seeded numpy Generator. The runner (`synth.runner.run_search`) calls
+`start()` once and then `step()` until the evaluator ends the search by raising
+`SearchFinished`; between steps it may checkpoint `state_dict()`. A strategy only ever scores
+programs through the evaluator, so budgets are comparable across methods, and everything random
+draws from the given `rng`, so a seed fixes the run. See README "Writing a new strategy".
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import difflib
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from karel_lang.ast import ComposedProgram, Program
+from karel_lang.errors import KarelError
+from karel_lang.parser import parse_any
+from karel_lang.printer import to_line
+from synth.evaluator import BudgetedEvaluator
+
+__all__ = [
+    "STRATEGIES",
+    "SearchProblem",
+    "SearchResult",
+    "Strategy",
+    "get_strategy",
+    "register_strategy",
+]
+
+AnyProgram = Program | ComposedProgram
+
+
+@dataclass(frozen=True, slots=True)
+class SearchProblem:
+    """What a strategy may know about the task it searches for."""
+
+    task: str
+    suite: str
+    max_return: float = 1.0
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """The outcome of one search run."""
+
+    method: str
+    task: str
+    suite: str
+    seed: int
+    budget: int
+    best_program: AnyProgram | None
+    best_return: float
+    evaluations: int
+    wall_time: float
+    # Best-so-far return after each improvement: (evaluations used, return).
+    history: tuple[tuple[int, float], ...]
+    config: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @property
+    def solved(self) -> bool:
+        return self.best_return >= 1.0
+
+    def best_at(self, evaluations: int) -> float:
+        """The best return found within the first `evaluations` evaluations (-inf if none)."""
+        best = float("-inf")
+        for used, value in self.history:
+            if used > evaluations:
+                break
+            best = value
+        return best
+
+    def evaluations_to_solve(self) -> int | None:
+        """Evaluations used when the return first reached 1.0, or None if it never did."""
+        for used, value in self.history:
+            if value >= 1.0:
+                return used
+        return None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "method": self.method,
+            "task": self.task,
+            "suite": self.suite,
+            "seed": self.seed,
+            "budget": self.budget,
+            "best_program": None if self.best_program is None else to_line(self.best_program),
+            "best_return": self.best_return,
+            "evaluations": self.evaluations,
+            "wall_time": self.wall_time,
+            "solved": self.solved,
+            "evaluations_to_solve": self.evaluations_to_solve(),
+            "history": [list(point) for point in self.history],
+            "config": self.config,
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> SearchResult:
+        program = data["best_program"]
+        return cls(
+            method=data["method"],
+            task=data["task"],
+            suite=data["suite"],
+            seed=int(data["seed"]),
+            budget=int(data["budget"]),
+            best_program=None if program is None else parse_any(program),
+            best_return=float(data["best_return"]),
+            evaluations=int(data["evaluations"]),
+            wall_time=float(data["wall_time"]),
+            history=tuple((int(n), float(r)) for n, r in data["history"]),
+            config=dict(data.get("config", {})),
+        )
+
+
+class Strategy(abc.ABC):
+    """Base class of synthesis strategies.
+
+    Subclasses set `name` and `Config` (a frozen dataclass whose fields use
+    `karel_lang.config.option`), implement `start` and `step`, and, if they keep state across
+    steps, `state_dict`/`load_state_dict` (JSON-compatible values) so runs can resume.
+    """
+
+    name: ClassVar[str]
+    Config: ClassVar[type]
+
+    def __init__(
+        self,
+        config: Any,
+        problem: SearchProblem,
+        evaluator: BudgetedEvaluator,
+        rng: np.random.Generator,
+    ) -> None:
+        self.config = config
+        self.problem = problem
+        self.evaluate = evaluator
+        self.rng = rng
+
+    @abc.abstractmethod
+    def start(self) -> None:
+        """Initialise the search (may already evaluate programs)."""
+
+    @abc.abstractmethod
+    def step(self) -> None:
+        """One iteration of the search."""
+
+    def state_dict(self) -> dict[str, Any]:
+        """The strategy's state between steps, as JSON-compatible values."""
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:  # noqa: B027 - optional hook
+        """Restore what `state_dict` returned."""
+
+
+STRATEGIES: dict[str, type[Strategy]] = {}
+
+
+def register_strategy(cls: type[Strategy]) -> type[Strategy]:
+    """Class decorator: make a strategy available by its `name` (CLI `--method`)."""
+    if not dataclasses.is_dataclass(cls.Config):
+        raise TypeError(f"{cls.__name__}.Config must be a dataclass")
+    if cls.name in STRATEGIES and STRATEGIES[cls.name] is not cls:
+        raise ValueError(f"a strategy named {cls.name!r} is already registered")
+    STRATEGIES[cls.name] = cls
+    return cls
+
+
+def get_strategy(name: str) -> type[Strategy]:
+    import synth.strategies  # noqa: F401 - registers the built-in strategies
+
+    try:
+        return STRATEGIES[name]
+    except KeyError:
+        close = difflib.get_close_matches(name, STRATEGIES, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        known = ", ".join(sorted(STRATEGIES))
+        raise KarelError(f"unknown search method {name!r}{hint} (known: {known})") from None

@@ -1,0 +1,194 @@
+"""Running a strategy: budget, seed, progress bar, periodic atomic checkpoints and resume.
+
+A run directory holds `checkpoint.json` while the search runs (rewritten atomically between
+strategy steps) and `result.json` + `best.karel` when it ends. `resume` continues from the
+checkpoint; because checkpoints are taken only between steps and hold the RNG state, the
+strategy state and the evaluator state, a resumed run ends with the same result as an
+uninterrupted run with the same seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from karel_lang.errors import KarelError
+from karel_lang.fileio import atomic_write_json, atomic_write_text
+from karel_lang.printer import to_indented
+from synth.api import AnyProgram, SearchProblem, SearchResult, get_strategy
+from synth.evaluator import BudgetedEvaluator, EvaluatorState, SearchFinished
+
+__all__ = ["CHECKPOINT_FILE", "RESULT_FILE", "RunSpec", "run_search"]
+
+CHECKPOINT_FILE = "checkpoint.json"
+RESULT_FILE = "result.json"
+BEST_FILE = "best.karel"
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything that defines a search run (and is stored with its checkpoint and result)."""
+
+    method: str
+    problem: SearchProblem
+    budget: int
+    seed: int
+    config: dict[str, Any]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "method": self.method,
+            "task": self.problem.task,
+            "suite": self.problem.suite,
+            "max_return": self.problem.max_return,
+            "budget": self.budget,
+            "seed": self.seed,
+            "config": self.config,
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> RunSpec:
+        problem = SearchProblem(data["task"], data["suite"], float(data["max_return"]))
+        return cls(data["method"], problem, int(data["budget"]), int(data["seed"]), data["config"])
+
+
+def _load_checkpoint(out_dir: Path) -> dict[str, Any]:
+    path = out_dir / CHECKPOINT_FILE
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise KarelError(
+            f"{path} does not exist: nothing to resume (finished runs keep only {RESULT_FILE})"
+        ) from None
+    except json.JSONDecodeError as error:
+        raise KarelError(f"{path} is not a valid checkpoint: {error}") from None
+
+
+def run_search(
+    spec: RunSpec,
+    score: Callable[[AnyProgram], float],
+    *,
+    out_dir: str | Path | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    checkpoint_seconds: float = 30.0,
+    stop_after_steps: int | None = None,
+) -> SearchResult:
+    """Run `spec` with `score` as the task's return function.
+
+    Args:
+        spec: method, problem, budget, seed and the method's config (a dict of its fields).
+        score: deterministic mean return of a program on the task.
+        out_dir: where checkpoints and results go (None: nothing is written).
+        resume: continue from `out_dir/checkpoint.json` (its spec must equal `spec`).
+        progress: show a progress bar (evaluations, best return, evaluations/s).
+        checkpoint_seconds: minimum wall time between checkpoints.
+        stop_after_steps: stop (leaving a checkpoint) after this many steps; for tests that
+            simulate an interruption.
+    """
+    strategy_type = get_strategy(spec.method)
+    config = strategy_type.Config(**spec.config)
+    # The stored config is the full one, defaults included, so a result says how it was made.
+    spec = dataclasses.replace(spec, config=dataclasses.asdict(config))
+    rng = np.random.default_rng(spec.seed)
+    evaluator = BudgetedEvaluator(score, spec.budget, max_return=spec.problem.max_return)
+    strategy = strategy_type(config, spec.problem, evaluator, rng)
+    directory = Path(out_dir) if out_dir is not None else None
+    elapsed_before = 0.0
+    started = False
+    if resume:
+        if directory is None:
+            raise KarelError("resume needs the run directory")
+        checkpoint = _load_checkpoint(directory)
+        stored = RunSpec.from_json(checkpoint["spec"])
+        if stored != spec:
+            raise KarelError(
+                f"{directory / CHECKPOINT_FILE} belongs to another run ({stored.to_json()}); "
+                "resume with the same method, task, budget, seed and config, or use another --out"
+            )
+        rng.bit_generator.state = checkpoint["rng"]
+        evaluator.restore(EvaluatorState.from_json(checkpoint["evaluator"]))
+        strategy.load_state_dict(checkpoint["strategy"])
+        elapsed_before = float(checkpoint["wall_time"])
+        started = True
+
+    def save_checkpoint(wall_time: float) -> None:
+        if directory is None:
+            return
+        atomic_write_json(
+            directory / CHECKPOINT_FILE,
+            {
+                "spec": spec.to_json(),
+                "rng": rng.bit_generator.state,
+                "evaluator": evaluator.state.to_json(),
+                "strategy": strategy.state_dict(),
+                "wall_time": wall_time,
+            },
+        )
+
+    start_time = time.perf_counter()
+    bar = tqdm(
+        total=spec.budget,
+        initial=evaluator.evaluations,
+        disable=not progress,
+        unit="eval",
+        desc=f"{spec.method} {spec.problem.task}",
+        dynamic_ncols=True,
+        smoothing=0.1,
+    )
+    last_checkpoint = time.perf_counter()
+    shown = evaluator.evaluations
+    steps = 0
+    interrupted = False
+    try:
+        if not started:
+            strategy.start()
+            save_checkpoint(elapsed_before + time.perf_counter() - start_time)
+        while True:
+            strategy.step()
+            steps += 1
+            if progress:
+                bar.update(evaluator.evaluations - shown)
+                shown = evaluator.evaluations
+                bar.set_postfix(best=f"{evaluator.best_return:.4f}", refresh=False)
+            now = time.perf_counter()
+            if stop_after_steps is not None and steps >= stop_after_steps:
+                save_checkpoint(elapsed_before + now - start_time)
+                interrupted = True
+                break
+            if now - last_checkpoint >= checkpoint_seconds:
+                save_checkpoint(elapsed_before + now - start_time)
+                last_checkpoint = now
+    except SearchFinished:
+        pass
+    finally:
+        bar.update(evaluator.evaluations - shown)
+        bar.close()
+    wall_time = elapsed_before + time.perf_counter() - start_time
+    result = SearchResult(
+        method=spec.method,
+        task=spec.problem.task,
+        suite=spec.problem.suite,
+        seed=spec.seed,
+        budget=spec.budget,
+        best_program=evaluator.best_program,
+        best_return=evaluator.best_return,
+        evaluations=evaluator.evaluations,
+        wall_time=wall_time,
+        history=tuple(evaluator.state.history),
+        config=spec.config,
+    )
+    if directory is not None and not interrupted:
+        atomic_write_json(directory / RESULT_FILE, {**result.to_json(), "spec": spec.to_json()})
+        if result.best_program is not None:
+            atomic_write_text(directory / BEST_FILE, to_indented(result.best_program))
+        (directory / CHECKPOINT_FILE).unlink(missing_ok=True)
+    return result
