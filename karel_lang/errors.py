@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-__all__ = ["KarelError", "KarelSyntaxError", "KarelValueError", "VocabularyError"]
+__all__ = [
+    "KarelError",
+    "KarelSyntaxError",
+    "KarelValueError",
+    "KarelWorldError",
+    "VocabularyError",
+]
 
 
 class KarelError(Exception):
@@ -62,6 +68,46 @@ class KarelSyntaxError(KarelError):
 
     def __str__(self) -> str:
         text = f"{self.location()}: {self.message}"
+        if self.context:
+            text += "\n" + self.context
+        return text
+
+
+class KarelWorldError(KarelError):
+    """A world text (`.kworld`) that does not describe exactly one valid world.
+
+    Carries the position (1-based line and, where one character is at fault, column), the file
+    name when known, and a caret context, so the message reads `file:line:col: what is wrong`.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        line: int | None = None,
+        column: int | None = None,
+        filename: str | None = None,
+        context: str = "",
+    ) -> None:
+        self.message = message
+        self.line = line
+        self.column = column
+        self.filename = filename
+        self.context = context
+        super().__init__(self.__str__())
+
+    def location(self) -> str:
+        """`file:line:col`, with whichever parts are known (may be empty)."""
+        parts = [self.filename] if self.filename else []
+        if self.line is not None:
+            parts.append(str(self.line))
+            if self.column is not None:
+                parts.append(str(self.column))
+        return ":".join(parts)
+
+    def __str__(self) -> str:
+        where = self.location()
+        text = f"{where}: {self.message}" if where else self.message
         if self.context:
             text += "\n" + self.context
         return text
