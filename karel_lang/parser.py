@@ -206,7 +206,15 @@ def _parse(text: str, start: str, filename: str | None) -> object:
         at_end = token.type == _END
         position = len(text.rstrip()) if at_end else token.start_pos
         expected = set(unexpected.interactive_parser.accepts())
-        raise _error(text, position, None if at_end else str(token), expected, filename) from None
+        if not expected:
+            # LALR may reduce on the lookahead before it fails (`m)` then `DEF`, which only the
+            # composed form accepts), ending in a state without shifts: ask afresh instead.
+            expected = _expected_before(text, position, start)
+        note = ""
+        if start == "program" and not at_end and str(token) == "DEF":
+            note = "parse() reads one program (parse_composed or parse_any read several); "
+        found = None if at_end else str(token)
+        raise _error(text, position, found, expected, filename, note) from None
     except UnexpectedInput as unexpected:  # any other lark input error: report, never leak
         position = getattr(unexpected, "pos_in_stream", 0) or 0
         raise _error(text, position, None, set(), filename) from None

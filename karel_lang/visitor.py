@@ -63,48 +63,67 @@ class Visitor(Generic[R]):
     """
 
     def visit(self, node: Node) -> R:
+        # The walk keeps one explicit stack. A node is pushed once with `layout` None; when it
+        # has children it is pushed again with its layout (the size of each child field: -1 for
+        # a single node, n for a tuple of n) above its children, so that by the time it is popped
+        # the second time its children's results sit on top of `results`. Leaves are handled on
+        # the spot. Handlers are looked up once per node class and walk.
+        handlers: dict[type[Node], Callable[..., R]] = {}
         results: list[R] = []
-        # (node, expanded): children are pushed after a node is first seen, so they are done
-        # (their results on `results`) by the time the node is popped the second time.
-        stack: list[tuple[Node, bool]] = [(node, False)]
+        stack: list[tuple[Node, list[int] | None]] = [(node, None)]
+        pop, push, emit = stack.pop, stack.append, results.append
         while stack:
-            current, expanded = stack.pop()
-            if not expanded:
-                stack.append((current, True))
-                stack.extend((child, False) for child in reversed(children(current)))
+            current, layout = pop()
+            cls = type(current)
+            handler = handlers.get(cls)
+            if handler is None:
+                handler = getattr(self, "visit_" + cls.__name__, self.generic_visit)
+                handlers[cls] = handler
+            if layout is None:
+                names = cls.child_fields
+                if not names:
+                    emit(handler(current))
+                    continue
+                layout = []
+                kids: list[Node] = []
+                for name in names:
+                    value = getattr(current, name)
+                    if isinstance(value, tuple):
+                        layout.append(len(value))
+                        kids.extend(value)
+                    else:
+                        layout.append(-1)
+                        kids.append(value)
+                push((current, layout))
+                stack.extend((kid, None) for kid in reversed(kids))
                 continue
-            fields = self._collect_fields(current, results)
-            handler: Callable[..., R] = getattr(
-                self, "visit_" + type(current).__name__, self.generic_visit
-            )
-            results.append(handler(current, *fields))
+            emit(handler(current, *_pop_fields(layout, results)))
         return results[0]
-
-    @staticmethod
-    def _collect_fields(node: Node, results: list[R]) -> list[Any]:
-        """Pop the results of `node`'s children off `results`, grouped by field."""
-        sizes = []
-        for name in node.child_fields:
-            value = getattr(node, name)
-            sizes.append(len(value) if isinstance(value, tuple) else -1)
-        total = sum(1 if size < 0 else size for size in sizes)
-        flat = results[len(results) - total :] if total else []
-        del results[len(results) - total :]
-        fields: list[Any] = []
-        position = 0
-        for size in sizes:
-            if size < 0:
-                fields.append(flat[position])
-                position += 1
-            else:
-                fields.append(tuple(flat[position : position + size]))
-                position += size
-        return fields
 
     def generic_visit(self, node: Node, *fields: Any) -> R:
         raise NotImplementedError(
             f"{type(self).__name__} has no visit_{type(node).__name__} and no generic_visit"
         )
+
+
+def _pop_fields(layout: list[int], results: list[Any]) -> list[Any]:
+    """Pop one node's child results off `results`, grouped by field as `layout` says."""
+    total = 0
+    for size in layout:
+        total += 1 if size < 0 else size
+    start = len(results) - total
+    flat = results[start:]
+    del results[start:]
+    fields: list[Any] = []
+    position = 0
+    for size in layout:
+        if size < 0:
+            fields.append(flat[position])
+            position += 1
+        else:
+            fields.append(tuple(flat[position : position + size]))
+            position += size
+    return fields
 
 
 class Transformer(Visitor[Node]):
