@@ -16,7 +16,7 @@ from karel_lang.errors import KarelError
 __all__ = ["build_parser", "entry_point", "main"]
 
 # Modules that add subcommands, in the order `karel --help` lists them.
-COMMAND_MODULES = ("karel_lang.commands.language",)
+COMMAND_MODULES = ("karel_lang.commands.language", "karel_lang.commands.world")
 
 
 def build_parser() -> argparse.ArgumentParser:
