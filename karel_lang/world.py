@@ -223,7 +223,11 @@ def _world_from_hwc(array: np.ndarray, *, layout: str, other: str) -> World:
     height, width, channels = array.shape
     if height == 0 or width == 0:
         raise KarelValueError(f"a {layout} state needs at least one cell, got shape {array.shape}")
-    max_count_for_channels(channels)  # validates the channel count
+    if channels < COUNT_CHANNEL_OFFSET + 1:
+        raise KarelValueError(
+            f"a {layout} state has at least {COUNT_CHANNEL_OFFSET + 1} channels (4 agent, 1 "
+            f"wall, 1 per marker count from 0), but shape {array.shape} gives {channels}{hint}"
+        )
     if array.dtype != np.bool_:
         if not np.isin(array, (0, 1)).all():
             bad = array[~np.isin(array, (0, 1))].flat[0]
