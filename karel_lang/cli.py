@@ -16,7 +16,11 @@ from karel_lang.errors import KarelError
 __all__ = ["build_parser", "entry_point", "main"]
 
 # Modules that add subcommands, in the order `karel --help` lists them.
-COMMAND_MODULES = ("karel_lang.commands.language", "karel_lang.commands.world")
+COMMAND_MODULES = (
+    "karel_lang.commands.language",
+    "karel_lang.commands.world",
+    "karel_lang.commands.sample",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
