@@ -14,11 +14,18 @@ from karel_lang.ast import (
     Repeat,
     While,
 )
-from karel_lang.errors import KarelError, KarelSyntaxError, KarelValueError, VocabularyError
+from karel_lang.errors import (
+    KarelError,
+    KarelSyntaxError,
+    KarelValueError,
+    KarelWorldError,
+    VocabularyError,
+)
+from karel_lang.kworld import format_kworld, load_kworld, parse_kworld, save_kworld
 from karel_lang.parser import parse, parse_any, parse_composed
 from karel_lang.printer import to_indented, to_line, to_tokens
 from karel_lang.visitor import Transformer, Visitor, children, iter_nodes, replace
-from karel_lang.world import Direction, World
+from karel_lang.world import Direction, World, random_world
 
 __all__ = [
     "Action",
@@ -30,6 +37,7 @@ __all__ = [
     "KarelError",
     "KarelSyntaxError",
     "KarelValueError",
+    "KarelWorldError",
     "Node",
     "Not",
     "Perception",
@@ -42,11 +50,16 @@ __all__ = [
     "While",
     "World",
     "children",
+    "format_kworld",
     "iter_nodes",
+    "load_kworld",
     "parse",
     "parse_any",
     "parse_composed",
+    "parse_kworld",
+    "random_world",
     "replace",
+    "save_kworld",
     "to_indented",
     "to_line",
     "to_tokens",

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -66,7 +66,6 @@ def test_table_print_and_parse(text: str, world: World) -> None:
     assert parse_kworld(framed) == world
 
 
-@settings(max_examples=80, deadline=None)
 @given(worlds(), st.booleans())
 def test_print_parse_round_trip(world: World, framed: bool) -> None:
     assert parse_kworld(format_kworld(world, framed=framed)) == world

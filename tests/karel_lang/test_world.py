@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -96,7 +96,6 @@ def test_numeric_zero_one_arrays_are_accepted() -> None:
     assert World.from_leaps(state.astype(np.float32)) == _expected_hand_built()
 
 
-@settings(max_examples=60, deadline=None)
 @given(worlds(max_count=10))
 def test_leaps_and_lelis_round_trip(world: World) -> None:
     assert World.from_leaps(world.to_leaps()) == world
@@ -109,7 +108,6 @@ def test_leaps_and_lelis_round_trip(world: World) -> None:
     assert np.array_equal(world.to_lelis(), np.moveaxis(leaps, -1, 0))
 
 
-@settings(max_examples=40, deadline=None)
 @given(worlds(max_count=2))
 def test_hprl_round_trip(world: World) -> None:
     state = world.to_leaps(HPRL_CHANNELS)
@@ -196,13 +194,38 @@ def test_state_key_ignores_walls_only() -> None:
     assert len({world.state_key(), other.state_key()}) == 1
 
 
-@settings(max_examples=40, deadline=None)
-@given(worlds(max_side=5, max_count=3), worlds(max_side=5, max_count=3))
-def test_state_key_equality_matches_agent_and_markers(a: World, b: World) -> None:
-    if a.shape != b.shape:
-        return
-    same = a.agent == b.agent and np.array_equal(a.markers, b.markers)
-    assert (a.state_key() == b.state_key()) == same
+@given(
+    worlds(max_side=5, max_count=3),
+    st.sampled_from(["same", "walls", "direction", "marker", "position"]),
+    st.data(),
+)
+def test_state_key_equality_matches_agent_and_markers(
+    world: World, change: str, data: st.DataObject
+) -> None:
+    other = world.copy()
+    others = [
+        (r, c)
+        for r in range(world.shape[0])
+        for c in range(world.shape[1])
+        if (r, c) != (world.row, world.col)
+    ]
+    if change == "walls" and others:
+        r, c = data.draw(st.sampled_from(others))
+        other.walls[r, c] = not other.walls[r, c]
+    elif change == "direction":
+        other.direction = (world.direction + data.draw(st.integers(1, 3))) % 4
+    elif change == "marker":
+        r = data.draw(st.integers(0, world.shape[0] - 1))
+        c = data.draw(st.integers(0, world.shape[1] - 1))
+        other.markers[r, c] += 1
+    elif change == "position":
+        free = [(r, c) for r, c in others if not world.walls[r, c]]
+        if not free:
+            return
+        other.row, other.col = data.draw(st.sampled_from(free))
+    same = other.agent == world.agent and np.array_equal(other.markers, world.markers)
+    assert same == (change in ("same", "walls"))
+    assert (other.state_key() == world.state_key()) == same
 
 
 def _reference_demo_state(seed: int, h: int, w: int, wall_prob: float) -> np.ndarray:
