@@ -136,16 +136,26 @@ def _line_col(text: str, position: int) -> tuple[int, int]:
     return line, column
 
 
+def _shown_word(word: str) -> str:
+    """A word as messages quote it: repr, clipped to 40 characters."""
+    if len(word) <= 40:
+        return repr(word)
+    return f"{word[:37]!r}... ({len(word)} characters)"
+
+
 def _caret_context(text: str, position: int, width: int) -> str:
     """The offending line (clipped to 80 columns around the error) with a caret under it."""
     start = text.rfind("\n", 0, position) + 1
     end = text.find("\n", position)
     end = len(text) if end < 0 else end
     left = max(start, position - 40)
-    right = min(end, max(position + width, left + 80))
+    # A huge offending word is clipped too, so a message never grows with the input.
+    right = min(end, max(position + min(width, 40), left + 80))
     prefix = "..." if left > start else ""
     suffix = "..." if right < end else ""
-    snippet = prefix + text[left:right].expandtabs(1) + suffix
+    # One printable character per input character keeps the caret aligned and the terminal sane.
+    shown = "".join(c if c.isprintable() else " " if c.isspace() else "?" for c in text[left:right])
+    snippet = prefix + shown + suffix
     caret = " " * (len(prefix) + position - left) + "^" * max(1, min(width, right - position))
     return f"    {snippet}\n    {caret}"
 
@@ -161,7 +171,7 @@ def _error(
     order = {t.name: i for i, t in enumerate(terminals())}
     names = sorted(expected, key=lambda name: order.get(name, len(order)))
     shown = tuple(_terminal_display(name) for name in names)
-    found = "end of input" if token is None else repr(token)
+    found = "end of input" if token is None else _shown_word(token)
     if len(shown) == 1:
         wanted = shown[0]
     elif shown:
@@ -199,7 +209,7 @@ def _parse(text: str, start: str, filename: str | None) -> object:
         return lark_parser().parse(text, start=start)
     except _UnknownWord as unknown:
         expected = _expected_before(text, unknown.position, start)
-        note = f"unknown token {unknown.word!r}; "
+        note = f"unknown token {_shown_word(unknown.word)}; "
         raise _error(text, unknown.position, unknown.word, expected, filename, note) from None
     except UnexpectedToken as unexpected:
         token = unexpected.token
