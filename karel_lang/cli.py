@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "karel_lang.commands.language",
     "karel_lang.commands.world",
     "karel_lang.commands.sample",
+    "karel_lang.commands.tokens",
 )
 
 

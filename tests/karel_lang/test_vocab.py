@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -158,3 +160,21 @@ def test_round_trip_of_random_programs(seed: int, max_len: int) -> None:
         program = decode(ids, vocab)
         assert encode(program, vocab, length=len(ids)).tolist() == ids
         assert decode(encode(program, vocab), vocab) == program
+
+
+def test_cli_tokens(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from karel_lang.cli import main
+
+    path = tmp_path / "p.karel"
+    path.write_text("DEF run m(\n    REPEAT R=3 r(\n        move\n    r)\nm)\n")
+    assert main(["tokens", str(path)]) == 0
+    assert capsys.readouterr().out == "0 1 2 15 12 9 4 10 3\n"
+    assert main(["tokens", str(path), "--vocab", "leaps", "--length", "11"]) == 0
+    assert capsys.readouterr().out == "0 1 2 31 14 9 4 10 3 50 50\n"
+    composed = tmp_path / "c.karel"
+    composed.write_text("DEF run m( move m) DEF run m( turnLeft m)")
+    assert main(["tokens", str(composed)]) == 0
+    assert capsys.readouterr().out == "0 1 2 4 3\n0 1 2 6 3\n"
+    path.write_text("DEF run m( REPEAT R=7 r( move r) m)")
+    assert main(["tokens", str(path)]) == 2
+    assert "R=7 is not in the hprl vocabulary" in capsys.readouterr().err
