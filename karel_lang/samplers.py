@@ -225,6 +225,27 @@ class _Sampler:
         self._next = position + 1
         return self._block[position]
 
+    def uniform(self) -> float:
+        """A uniform number in [0, 1) from the sampler's stream (for choices made around it)."""
+        return self._uniform()
+
+    def get_state(self) -> dict[str, object]:
+        """The sampler's position in its stream (JSON-compatible), for checkpoints.
+
+        Uniforms are fetched in blocks, so the Generator's own state is not enough to resume:
+        this holds the unread part of the current block and the Generator's state.
+        """
+        return {
+            "rng": self._rng.bit_generator.state,
+            "block": self._block[self._next :],
+        }
+
+    def set_state(self, state: dict[str, object]) -> None:
+        """Continue exactly where `get_state` was taken."""
+        self._rng.bit_generator.state = state["rng"]
+        self._block = list(state["block"])  # type: ignore[call-overload]
+        self._next = 0
+
     def _perception(self) -> Perception:
         return _PERCEPTION_NODE[_PERCEPTIONS.pick(self._uniform())]  # type: ignore[index]
 

@@ -1,3 +1,5 @@
 """Imports the built-in strategies so that they register themselves (see `synth.api`)."""
 
-__all__: list[str] = []
+from synth import hill_climbing, random_search
+
+__all__ = ["hill_climbing", "random_search"]
