@@ -1,0 +1,537 @@
+"""The compiled core: one numba-jitted loop runs one compiled program over a batch of worlds.
+
+`run_batch` is the entry point every synthesis strategy reaches through the evaluator, so the
+Python side is kept thin: the program's instruction array comes from `compile_program`'s cache,
+the semantics are pre-packed into an int64 array, the worlds come stacked in a `WorldBatch`.
+
+The rules are exactly those of `karel_lang.interpreter.reference` (SPEC §2, `Semantics`); the
+differential tests compare the two on random programs, worlds and settings.
+
+The kernel is compiled once, for every task, and cached on disk (`cache=True`), so later
+processes load it in milliseconds. Task step rules reach it as two machine addresses
+(`TaskHook.addresses`) that an intrinsic turns into a first-class function value: numba cannot
+cache a kernel that takes a jitted function as an argument (it specialises on the function
+object, and the cache misses in every new process), and typing such an argument costs
+microseconds per call. Calling through the address also means a changed task is never served
+from a stale kernel cache.
+
+WHILE repeat detector: each check hashes the state (agent cell and direction, marker counts,
+WHILE slot) with an incremental linear hash of the marker grid, looks it up in an open
+addressing table, and compares the full stored state on every hash match, so a detection is
+exact. The stored states are bounded by the calls (one per iteration), and the tables grow.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from karel_lang.ast import ComposedProgram, Program
+from karel_lang.errors import KarelValueError
+from karel_lang.interpreter.batch import WorldBatch
+from karel_lang.interpreter.compile import (
+    OP_ACT,
+    OP_COND,
+    OP_JUMP,
+    OP_LOOP,
+    OP_RINIT,
+    OP_RNEXT,
+    CompiledProgram,
+    compile_program,
+)
+from karel_lang.interpreter.hooks import NO_TASK, STEP_TYPE, TaskHook
+from karel_lang.interpreter.results import BatchResult, RunResult, Trace
+from karel_lang.semantics import Semantics
+from karel_lang.world import World
+
+__all__ = ["run", "run_batch"]
+
+# Termination codes (karel_lang.interpreter.results.Termination), as kernel constants.
+_FINISHED = 0
+_BUDGET = 1
+_ACTION_LIMIT = 2
+_CRASH = 3
+_LOOP = 4
+_TASK_DONE = 5
+
+# Semantics.packed codes.
+_TURN_AROUND = 0
+_MOVE_CRASH = 1
+_MARKER_CRASH = 1
+
+_DR = (-1, 0, 1, 0)
+_DC = (0, 1, 0, -1)
+
+# Offsets that keep the hash keys of agent states and WHILE slots apart from the cells'.
+_AGENT_KEY_BASE = 1 << 40
+_SLOT_KEY_BASE = 1 << 50
+_INITIAL_POOL = 64
+_INITIAL_TRACE = 64
+
+
+@intrinsic
+def _step_function(typingctx, c_address, jit_address):
+    """A first-class step-rule value from its C-wrapper and numba-ABI addresses."""
+
+    def codegen(context, builder, signature, args):
+        value = cgutils.create_struct_proxy(STEP_TYPE)(context, builder)
+        pointer = context.get_value_type(types.voidptr)
+        value.c_addr = builder.inttoptr(args[0], pointer)
+        value.py_addr = pointer(None)
+        value.jit_addr = builder.inttoptr(args[1], pointer)
+        return value._getvalue()
+
+    return STEP_TYPE(types.int64, types.int64), codegen
+
+
+@numba.njit(cache=True)
+def _mix(x):
+    z = np.uint64(x) + np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+@numba.njit(cache=True)
+def _clear(walls, row, col):
+    return 0 <= row < walls.shape[0] and 0 <= col < walls.shape[1] and not walls[row, col]
+
+
+@numba.njit(cache=True)
+def _perceive(kind, walls, markers, row, col, direction):
+    """Perception `kind` (front, left, right, markersPresent, noMarkersPresent)."""
+    if kind == 3:
+        return markers[row, col] > 0
+    if kind == 4:
+        return markers[row, col] == 0
+    if kind == 0:
+        d = direction
+    elif kind == 1:
+        d = (direction + 3) % 4
+    else:
+        d = (direction + 1) % 4
+    return _clear(walls, row + _DR[d], col + _DC[d])
+
+
+@numba.njit(cache=True)
+def _marker_hash(markers, keys):
+    height, width = markers.shape
+    h = np.uint64(0)
+    for r in range(height):
+        for c in range(width):
+            h += np.uint64(markers[r, c]) * keys[r * width + c]
+    return h
+
+
+@numba.njit(cache=True)
+def _execute(
+    code,
+    starts,
+    n_while,
+    n_repeat,
+    sem,
+    walls_in,
+    markers_in,
+    agent_in,
+    tstate_in,
+    params,
+    step_c_address,
+    step_jit_address,
+    mutates_markers,
+    record,
+):
+    step = _step_function(step_c_address, step_jit_address)
+    n_worlds, height, width = walls_in.shape
+    cells = height * width
+    blocked_move = sem[0]
+    invalid_marker = sem[1]
+    marker_cap = sem[2]
+    max_calls = sem[3]
+    max_actions = sem[4]
+    detect = sem[5] != 0 and n_while > 0
+
+    walls = walls_in.copy()
+    markers = markers_in.copy()
+    agent = agent_in.copy()
+    tstate = tstate_in.copy()
+    out_actions = np.zeros(n_worlds, np.int64)
+    out_calls = np.zeros(n_worlds, np.int64)
+    out_reasons = np.zeros(n_worlds, np.int8)
+    out_returns = np.zeros(n_worlds, np.float64)
+    out_programs = np.zeros(n_worlds, np.int64)
+    counters = np.zeros(max(n_repeat, 1), np.int64)
+
+    # Loop-detector memory: a pool of seen states and a hash table over it.
+    pool_size = _INITIAL_POOL if detect else 1
+    pool_key = np.empty(pool_size, np.uint64)
+    pool_slot = np.empty(pool_size, np.int64)
+    pool_agent = np.empty((pool_size, 3), np.int64)
+    pool_markers = np.empty((pool_size, cells if detect else 1), np.int16)
+    table_size = 2 * pool_size
+    table_entry = np.empty(table_size, np.int64)
+    table_gen = np.zeros(table_size, np.int64)
+    cell_keys = np.empty(cells if detect else 1, np.uint64)
+    if detect:
+        for i in range(cells):
+            cell_keys[i] = _mix(i + 1)
+    generation = 0
+
+    # Trace buffers, concatenated over worlds; offsets[b] is where world b's steps begin.
+    trace_size = _INITIAL_TRACE if record else 0
+    t_actions = np.empty(trace_size, np.int8)
+    t_rewards = np.empty(trace_size, np.float64)
+    t_agent = np.empty((trace_size, 3), np.int64)
+    t_markers = np.empty((trace_size, height, width), np.int16)
+    t_walls = np.empty((trace_size, height, width), np.bool_)
+    t_programs = np.empty(trace_size, np.int16)
+    offsets = np.zeros(n_worlds + 1, np.int64)
+    n_steps = 0
+
+    for b in range(n_worlds):
+        w = walls[b]
+        m = markers[b]
+        ag = agent[b]
+        ts = tstate[b]
+        ret = 0.0
+        total_actions = 0
+        total_calls = 0
+        n_programs = 0
+        reason = _FINISHED
+        generation += 1  # noqa: SIM113 - a table stamp, not an index
+        n_seen = 0
+        marker_hash = np.uint64(0)
+        stale = False
+        if detect:
+            marker_hash = _marker_hash(m, cell_keys)
+        offsets[b] = n_steps
+
+        for p in range(starts.shape[0]):
+            n_programs += 1
+            pc = starts[p]
+            calls = 0
+            actions = 0
+            while True:
+                op = code[pc, 0]
+                if op == OP_ACT:
+                    calls += 1
+                    crossing = calls > max_calls
+                    action = np.int64(code[pc, 1])
+                    row = ag[0]
+                    col = ag[1]
+                    direction = ag[2]
+                    crashed = False
+                    if action == 0:
+                        nrow = row + _DR[direction]
+                        ncol = col + _DC[direction]
+                        clear = _clear(w, nrow, ncol)
+                        if clear and not crossing:
+                            ag[0] = nrow
+                            ag[1] = ncol
+                        elif not clear and blocked_move == _MOVE_CRASH:
+                            crashed = True
+                        elif blocked_move == _TURN_AROUND:
+                            ag[2] = (direction + 2) % 4
+                    elif action == 1:
+                        ag[2] = (direction + 3) % 4
+                    elif action == 2:
+                        ag[2] = (direction + 1) % 4
+                    elif action == 3:
+                        if m[row, col] > 0:
+                            m[row, col] -= 1
+                            if detect:
+                                marker_hash -= cell_keys[row * width + col]
+                        elif invalid_marker == _MARKER_CRASH:
+                            crashed = True
+                    else:
+                        if m[row, col] < marker_cap:
+                            m[row, col] += 1
+                            if detect:
+                                marker_hash += cell_keys[row * width + col]
+                        elif invalid_marker == _MARKER_CRASH:
+                            crashed = True
+                    actions += 1
+                    reward, done = step(w, m, ag, ts, params, action)
+                    ret += reward
+                    if mutates_markers:
+                        stale = True
+                    if record:
+                        if n_steps == t_actions.shape[0]:
+                            grown = 2 * n_steps
+                            t_actions = _grow1(t_actions, grown)
+                            t_rewards = _grow1(t_rewards, grown)
+                            t_programs = _grow1(t_programs, grown)
+                            t_agent = _grow2(t_agent, grown)
+                            t_markers = _grow3(t_markers, grown)
+                            t_walls = _grow3(t_walls, grown)
+                        t_actions[n_steps] = action
+                        t_rewards[n_steps] = reward
+                        t_programs[n_steps] = p
+                        t_agent[n_steps, 0] = ag[0]
+                        t_agent[n_steps, 1] = ag[1]
+                        t_agent[n_steps, 2] = ag[2]
+                        t_markers[n_steps] = m
+                        t_walls[n_steps] = w
+                        n_steps += 1
+                    if crashed:
+                        reason = _CRASH
+                        break
+                    if done:
+                        reason = _TASK_DONE
+                        break
+                    if crossing:
+                        reason = _BUDGET
+                        break
+                    if max_actions >= 0 and actions >= max_actions:
+                        reason = _ACTION_LIMIT
+                        break
+                    pc += 1
+                elif op == OP_COND:
+                    calls += 1
+                    value = _perceive(code[pc, 1], w, m, ag[0], ag[1], ag[2])
+                    if code[pc, 2] != 0:
+                        value = not value
+                    if calls > max_calls:
+                        reason = _BUDGET
+                        break
+                    if value:
+                        pc += 1
+                    else:
+                        pc += code[pc, 3]
+                elif op == OP_JUMP:
+                    pc += code[pc, 3]
+                elif op == OP_RNEXT:
+                    slot = code[pc, 1]
+                    if counters[slot] == 0:
+                        pc += code[pc, 3]
+                    else:
+                        counters[slot] -= 1
+                        pc += 1
+                elif op == OP_RINIT:
+                    counters[code[pc, 1]] = code[pc, 2]
+                    pc += 1
+                elif op == OP_LOOP:
+                    if detect:
+                        if stale:
+                            marker_hash = _marker_hash(m, cell_keys)
+                            stale = False
+                        slot = np.int64(code[pc, 1])
+                        row = ag[0]
+                        col = ag[1]
+                        direction = ag[2]
+                        key = (
+                            marker_hash
+                            ^ _mix(_AGENT_KEY_BASE + (row * width + col) * 4 + direction)
+                            ^ _mix(_SLOT_KEY_BASE + slot)
+                        )
+                        mask = np.uint64(table_size - 1)
+                        index = np.int64(key & mask)
+                        seen = False
+                        while table_gen[index] == generation:
+                            e = table_entry[index]
+                            if (
+                                pool_key[e] == key
+                                and pool_slot[e] == slot
+                                and pool_agent[e, 0] == row
+                                and pool_agent[e, 1] == col
+                                and pool_agent[e, 2] == direction
+                            ):
+                                same = True
+                                for r in range(height):
+                                    for c in range(width):
+                                        if pool_markers[e, r * width + c] != m[r, c]:
+                                            same = False
+                                            break
+                                    if not same:
+                                        break
+                                if same:
+                                    seen = True
+                                    break
+                            index = np.int64((np.uint64(index) + np.uint64(1)) & mask)
+                        if seen:
+                            reason = _LOOP
+                            break
+                        if n_seen == pool_size:
+                            # Grow the pool and rebuild the table from this episode's entries.
+                            pool_size *= 2
+                            pool_key = _grow1(pool_key, pool_size)
+                            pool_slot = _grow1(pool_slot, pool_size)
+                            pool_agent = _grow2(pool_agent, pool_size)
+                            pool_markers = _grow2(pool_markers, pool_size)
+                            table_size = 2 * pool_size
+                            table_entry = np.empty(table_size, np.int64)
+                            table_gen = np.zeros(table_size, np.int64)
+                            mask = np.uint64(table_size - 1)
+                            for e in range(n_seen):
+                                j = np.int64(pool_key[e] & mask)
+                                while table_gen[j] == generation:
+                                    j = np.int64((np.uint64(j) + np.uint64(1)) & mask)
+                                table_gen[j] = generation
+                                table_entry[j] = e
+                            index = np.int64(key & mask)
+                            while table_gen[index] == generation:
+                                index = np.int64((np.uint64(index) + np.uint64(1)) & mask)
+                        pool_key[n_seen] = key
+                        pool_slot[n_seen] = slot
+                        pool_agent[n_seen, 0] = row
+                        pool_agent[n_seen, 1] = col
+                        pool_agent[n_seen, 2] = direction
+                        for r in range(height):
+                            for c in range(width):
+                                pool_markers[n_seen, r * width + c] = m[r, c]
+                        table_gen[index] = generation
+                        table_entry[index] = n_seen
+                        n_seen += 1
+                    pc += 1
+                else:  # OP_END
+                    reason = _FINISHED
+                    break
+            total_calls += calls
+            total_actions += actions
+            if reason in (_CRASH, _TASK_DONE):
+                break
+
+        out_actions[b] = total_actions
+        out_calls[b] = total_calls
+        out_reasons[b] = reason
+        out_returns[b] = ret
+        out_programs[b] = n_programs
+    offsets[n_worlds] = n_steps
+
+    return (
+        walls,
+        markers,
+        agent,
+        tstate,
+        out_actions,
+        out_calls,
+        out_reasons,
+        out_returns,
+        out_programs,
+        offsets,
+        t_actions[:n_steps],
+        t_rewards[:n_steps],
+        t_agent[:n_steps],
+        t_markers[:n_steps],
+        t_walls[:n_steps],
+        t_programs[:n_steps],
+    )
+
+
+@numba.njit(cache=True)
+def _grow1(array, size):
+    out = np.empty(size, array.dtype)
+    out[: array.shape[0]] = array
+    return out
+
+
+@numba.njit(cache=True)
+def _grow2(array, size):
+    out = np.empty((size, array.shape[1]), array.dtype)
+    out[: array.shape[0]] = array
+    return out
+
+
+@numba.njit(cache=True)
+def _grow3(array, size):
+    out = np.empty((size, array.shape[1], array.shape[2]), array.dtype)
+    out[: array.shape[0]] = array
+    return out
+
+
+_EMPTY_TSTATE: dict[int, np.ndarray] = {}
+_EMPTY_PARAMS = np.zeros(0, np.int64)
+
+
+def _task_array(value: np.ndarray, ndim: int, what: str) -> np.ndarray:
+    array = np.require(value, dtype=np.int64, requirements=("C", "A", "W"))
+    if array.ndim != ndim:
+        raise KarelValueError(f"{what} must be a {ndim}-D int64 array, got shape {array.shape}")
+    return array
+
+
+def run_batch(
+    program: Program | ComposedProgram | CompiledProgram,
+    batch: WorldBatch,
+    semantics: Semantics,
+    hook: TaskHook = NO_TASK,
+    tstate: np.ndarray | None = None,
+    params: np.ndarray | None = None,
+    *,
+    trace: bool = False,
+) -> BatchResult:
+    """Run `program` on every world of `batch` under `semantics`, with `hook`'s task rule.
+
+    Args:
+        program: an AST (compiled and cached on first use) or a `CompiledProgram`.
+        batch: the start states; never modified.
+        semantics: the execution rules.
+        hook: the task's step rule (default: no task, return 0).
+        tstate: int64 (B, T) initial task state per world (default: T = 0).
+        params: int64 (P,) task parameters (default: none).
+        trace: also record every step (action, reward, state after it).
+    """
+    compiled = program if isinstance(program, CompiledProgram) else compile_program(program)
+    n_worlds = batch.walls.shape[0]
+    if tstate is None:
+        tstate = _EMPTY_TSTATE.get(n_worlds)
+        if tstate is None:
+            tstate = _EMPTY_TSTATE.setdefault(n_worlds, np.zeros((n_worlds, 0), np.int64))
+    else:
+        tstate = _task_array(tstate, 2, "tstate")
+        if tstate.shape[0] != n_worlds:
+            raise KarelValueError(
+                f"tstate has {tstate.shape[0]} rows but the batch has {n_worlds} worlds; give "
+                "one initial task state per world"
+            )
+    params = _EMPTY_PARAMS if params is None else _task_array(params, 1, "params")
+    step_c_address, step_jit_address = hook.addresses()
+    out = _execute(
+        compiled.code,
+        compiled.starts,
+        compiled.n_while,
+        compiled.n_repeat,
+        semantics.packed,
+        batch.walls,
+        batch.markers,
+        batch.agent,
+        tstate,
+        params,
+        step_c_address,
+        step_jit_address,
+        bool(hook.mutates_markers),
+        bool(trace),
+    )
+    traces = None
+    if trace:
+        offsets = out[9]
+        traces = tuple(
+            Trace(
+                actions=out[10][start:end],
+                rewards=out[11][start:end],
+                agent=out[12][start:end],
+                markers=out[13][start:end],
+                walls=out[14][start:end],
+                programs=out[15][start:end],
+            )
+            for start, end in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True)
+        )
+    return BatchResult(*out[:9], traces=traces)
+
+
+def run(
+    program: Program | ComposedProgram | CompiledProgram,
+    world: World,
+    semantics: Semantics,
+    hook: TaskHook = NO_TASK,
+    tstate: np.ndarray | None = None,
+    params: np.ndarray | None = None,
+    *,
+    trace: bool = False,
+) -> RunResult:
+    """Run `program` on one world (a batch of one); `tstate` is that world's (T,) task state."""
+    batch = WorldBatch.from_worlds([world])
+    batch_tstate = None if tstate is None else np.asarray(tstate, dtype=np.int64).reshape(1, -1)
+    return run_batch(program, batch, semantics, hook, batch_tstate, params, trace=trace).result(0)
