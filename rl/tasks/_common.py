@@ -1,0 +1,126 @@
+"""Pieces both suites share: the start-state record, the CleanHouse map and jitted grid helpers.
+
+A start state is plain arrays (walls, marker counts, the agent, and the task-state vector
+`tstate` its step rule reads and updates), so a batch of them can be stacked and handed to the
+compiled interpreter core in one call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from karel_lang.world import World
+
+__all__ = [
+    "CLEAN_HOUSE_AGENT",
+    "CLEAN_HOUSE_DUSTBIN",
+    "CLEAN_HOUSE_MAP",
+    "StartState",
+    "bordered_walls",
+    "clean_house_candidates",
+    "clean_house_walls",
+    "count_nonzero_cells",
+    "total_markers",
+]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class StartState:
+    """One initial configuration of a task.
+
+    `tstate` is the step rule's per-episode state vector (int64): constants of the
+    configuration (a goal cell, the cells that started with markers, ...) followed by the
+    progress counters the rule updates. The interpreter copies it for every run.
+    """
+
+    walls: np.ndarray
+    markers: np.ndarray
+    row: int
+    col: int
+    direction: int
+    tstate: np.ndarray
+
+    def world(self) -> World:
+        """This configuration as a `World` (fresh copies of the arrays)."""
+        return World(self.walls.copy(), self.markers.copy(), self.row, self.col, self.direction)
+
+
+def bordered_walls(height: int, width: int) -> np.ndarray:
+    """An (H, W) wall grid with only the border walled."""
+    walls = np.zeros((height, width), dtype=bool)
+    walls[0, :] = walls[-1, :] = walls[:, 0] = walls[:, -1] = True
+    return walls
+
+
+# SPEC §3.3: the CleanHouse apartment, 14 x 22, `*` wall and space free.
+CLEAN_HOUSE_MAP = (
+    "**********************",
+    "*  ********** *      *",
+    "*  *          ***** **",
+    "** *                **",
+    "**        *         **",
+    "*** * *** *  *** * ***",
+    "*   *   *    *   *  **",
+    "*   *   *    *   *   *",
+    "*   *   *    *   **  *",
+    "*   *   **  **   ** **",
+    "*   *   **  **   *  **",
+    "*   *   **  **   *  **",
+    "*   *   **  **   *  **",
+    "**********************",
+)
+CLEAN_HOUSE_AGENT = (1, 13)  # facing South
+CLEAN_HOUSE_DUSTBIN = (2, 12)
+# Cells the reference never uses for garbage (the start, the dustbin and the doorway cells).
+_CLEAN_HOUSE_EXCLUDED = frozenset({(1, 13), (2, 12), (3, 10), (4, 11), (5, 11), (6, 10)})
+
+
+def clean_house_walls() -> np.ndarray:
+    """The CleanHouse wall grid (a fresh array)."""
+    return np.array([[ch == "*" for ch in line] for line in CLEAN_HOUSE_MAP], dtype=bool)
+
+
+def clean_house_candidates() -> list[tuple[int, int]]:
+    """The 121 garbage candidates of SPEC §3.3, sorted row-major.
+
+    A candidate is a free cell 4-adjacent to a wall, the neighbour looked at only inside rows
+    1..H-2 and columns 1..W-2 (the reference's bounds), minus the six excluded cells. The
+    reference keeps them in a Python set, whose order is not reproducible; sorted order is ours.
+    """
+    walls = clean_house_walls()
+    height, width = walls.shape
+    found: set[tuple[int, int]] = set()
+    for r in range(height):
+        for c in range(width):
+            if not walls[r, c]:
+                continue
+            for nr, nc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+                if 0 < nr < height - 1 and 0 < nc < width - 1 and not walls[nr, nc]:
+                    found.add((nr, nc))
+    return sorted(found - _CLEAN_HOUSE_EXCLUDED)
+
+
+@njit(cache=True)
+def total_markers(markers: np.ndarray) -> int:
+    """The number of markers on the grid (the reference's `markers_grid.sum()`)."""
+    total = 0
+    height, width = markers.shape
+    for r in range(height):
+        for c in range(width):
+            total += markers[r, c]
+    return total
+
+
+@njit(cache=True)
+def count_nonzero_cells(markers: np.ndarray) -> int:
+    """The number of cells holding at least one marker (HPRL's one-hot `sum(s[:, :, 6:])`)."""
+    total = 0
+    height, width = markers.shape
+    for r in range(height):
+        for c in range(width):
+            if markers[r, c] > 0:
+                total += 1
+    return total
