@@ -12,6 +12,7 @@ from collections.abc import Callable, Iterator
 from typing import Any, Generic, TypeVar
 
 from karel_lang.ast import Node
+from karel_lang.errors import KarelValueError
 
 __all__ = ["Transformer", "Visitor", "children", "iter_nodes", "replace"]
 
@@ -33,6 +34,13 @@ def children(node: Node) -> tuple[Node, ...]:
 
 def replace(node: N, **changes: Any) -> N:
     """A copy of `node` with some fields replaced (validated like any new node)."""
+    names = [field.name for field in dataclasses.fields(node)]
+    unknown = sorted(set(changes) - set(names))
+    if unknown:
+        raise KarelValueError(
+            f"{type(node).__name__} has no field {', '.join(map(repr, unknown))}; "
+            f"its fields are {', '.join(names)}"
+        )
     return dataclasses.replace(node, **changes)
 
 
