@@ -12,5 +12,8 @@ fi
 # torch is pinned in requirements-torch.txt once the VAE lands: the CPU build on this machine's disk.
 .venv/bin/python -m pip install --quiet -e '.[dev]'
 if [ "${1:-}" != "--no-run" ]; then
-  .venv/bin/karel demo
+  # The main job: hill climbing solves the lelis CleanHouse task; the program is printed and
+  # its run on the first start state is written to runs/demo/best.gif.
+  .venv/bin/karel search --task CleanHouse --suite lelis --method hc --seed 1 \
+    --budget 100000 --out runs/demo --gif
 fi
