@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "karel_lang.commands.world",
     "karel_lang.commands.sample",
     "karel_lang.commands.tokens",
+    "karel_lang.commands.tasks",
     "synth.commands",
 )
 

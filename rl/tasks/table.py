@@ -165,8 +165,9 @@ class TaskSpec:
 
     @property
     def gym_id(self) -> str:
-        """The registered gymnasium id, `karel/<suite>/<Task>-v0`."""
-        return f"karel/{self.suite}/{self.name}-v0"
+        """The registered gymnasium id, `karel-<suite>/<Task>-v0` (gymnasium ids allow one
+        namespace, so the suite is part of it)."""
+        return f"karel-{self.suite}/{self.name}-v0"
 
     def param(self, name: str) -> Param:
         for p in self.params:

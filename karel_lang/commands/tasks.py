@@ -1,0 +1,208 @@
+"""`karel eval`, `karel tasks`, `karel show`: evaluate programs on tasks, list and look at tasks.
+
+Task names, suites and parameters all come from the task table (`rl.tasks.TASKS`); a name
+that is not there gets a "did you mean" suggestion.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+from karel_lang.commands.language import read_program_file, read_text_file
+from karel_lang.errors import KarelSyntaxError, KarelValueError
+from karel_lang.parser import parse_any
+from karel_lang.printer import to_line
+
+__all__ = ["parse_params", "parse_seeds", "register"]
+
+
+def parse_params(items: Sequence[str] | None) -> dict[str, str]:
+    """`NAME=VALUE` strings as a dict (values are converted by the task's parameter types)."""
+    params: dict[str, str] = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise KarelValueError(
+                f"--param takes NAME=VALUE (e.g. --param sparse=true), got {item!r}"
+            )
+        params[name.strip()] = value.strip()
+    return params
+
+
+def parse_seeds(text: str | None) -> list[int] | None:
+    """`0,3,5-9` as a list of seeds (None when not given)."""
+    if text is None:
+        return None
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            if "-" in part:
+                low, high = (int(v) for v in part.split("-", 1))
+                if high < low:
+                    raise ValueError
+                seeds.extend(range(low, high + 1))
+            else:
+                seeds.append(int(part))
+        except ValueError:
+            raise KarelValueError(
+                f"--seeds: {part!r} is not a seed or a range like 0-15 (e.g. --seeds 0,4,7-9)"
+            ) from None
+    if not seeds or min(seeds) < 0:
+        raise KarelValueError("--seeds needs at least one non-negative seed")
+    return seeds
+
+
+def _evaluator(args: argparse.Namespace):  # -> rl.evaluate.Evaluator (imported lazily)
+    from rl.evaluate import Evaluator
+
+    return Evaluator(
+        args.task,
+        args.suite,
+        seeds=parse_seeds(args.seeds),
+        **parse_params(args.param),
+    )
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    if (args.file is None) == (args.batch is None):
+        raise KarelValueError("give a program file or --batch FILE (one of them)")
+    evaluator = _evaluator(args)
+    if args.batch is not None:
+        return _eval_batch(evaluator, args.batch)
+    result = evaluator.evaluate(read_program_file(args.file))
+    if args.json:
+        print(json.dumps(result.to_json()))
+        return 0
+    print(f"task {result.task.describe()}: {result.semantics.describe()}")
+    print(f"{'seed':>6}  {'return':>10}  {'actions':>7}  {'calls':>6}  reason")
+    for i, seed in enumerate(result.seeds):
+        print(
+            f"{seed:>6}  {result.returns[i]:>10.6f}  {int(result.actions[i]):>7}  "
+            f"{int(result.calls[i]):>6}  {result.reasons[i].name.lower()}"
+        )
+    print(f"mean return {result.mean_return:.6f} over {len(result.seeds)} configurations")
+    return 0
+
+
+def _eval_batch(evaluator, path: str) -> int:  # evaluator: rl.evaluate.Evaluator
+    """One JSON object per non-blank line: program, mean_return, returns (or error)."""
+    status = 0
+    text = read_text_file(path)
+    for number, line in enumerate(text.splitlines(), start=1):
+        source = line.strip()
+        if not source:
+            continue
+        try:
+            program = parse_any(source, filename=path)
+        except KarelSyntaxError as error:
+            where = f"{path}:{number}:{error.column}"
+            print(json.dumps({"program": source, "error": f"{where}: {error.message}"}))
+            status = 1
+            continue
+        result = evaluator.evaluate(program)
+        record = {
+            "program": to_line(program),
+            "mean_return": result.mean_return,
+            "returns": [float(r) for r in result.returns],
+        }
+        print(json.dumps(record))
+    return status
+
+
+def _cmd_tasks(args: argparse.Namespace) -> int:
+    from rl.tasks import SUITES, TASKS, resolve_suite
+
+    suites = [resolve_suite(args.suite)] if args.suite else list(SUITES)
+    for suite in suites:
+        spec = SUITES[suite]
+        print(f"suite {suite}: {spec.description}")
+        print(f"  evaluation: seeds 0..{spec.n_configs - 1}")
+        for task in (t for t in TASKS if t.suite == suite):
+            sem = task.semantics
+            grid = (
+                f"{task.fixed_grid[0]}x{task.fixed_grid[1]}"
+                if task.fixed_grid
+                else f"{task.param('height').default}x{task.param('width').default}"
+            )
+            actions = "" if sem.max_actions is None else f", {sem.max_actions} actions"
+            print(f"  {task.name:<13} {grid:>6}  cap {task.marker_cap:<2}  {task.summary}")
+            print(f"  {'':<13} {'':>6}  gym {task.gym_id}; budget {sem.max_calls} calls{actions}")
+            for p in task.params:
+                print(f"  {'':<13} {'':>6}    {p.name}={p.default}: {p.doc}")
+        print()
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from karel_lang.render import DEFAULT_CELL, render_ascii, render_png
+    from rl.evaluate import resolve_task
+
+    task = resolve_task(args.task, args.suite, **parse_params(args.param))
+    world = task.generate(args.seed).world()
+    print(f"{task.describe()}, configuration seed {args.seed}")
+    sys.stdout.write(render_ascii(world))
+    if args.png:
+        render_png(world, args.png, cell=args.cell or DEFAULT_CELL)
+        print(f"wrote {args.png}")
+    return 0
+
+
+def _add_task_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--task", required=True, help="task name (see `karel tasks`)")
+    parser.add_argument(
+        "--suite", default=None, help="hprl (default: the HPRL paper's protocol) or lelis"
+    )
+    parser.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="set a task parameter (repeatable; see `karel tasks`)",
+    )
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "eval",
+        help="evaluate programs on a task",
+        description="Run a program on a task's start configurations and report the mean "
+        "return (summed left to right, divided by the number of configurations), with each "
+        "configuration's return, actions, calls and termination reason. With --batch, "
+        "evaluate one program per line of FILE and print one JSON object per line.",
+    )
+    parser.add_argument("file", nargs="?", metavar="PROG", help="program file ('-' = stdin)")
+    parser.add_argument("--batch", metavar="FILE", help="one program per line; JSON lines out")
+    _add_task_arguments(parser)
+    parser.add_argument(
+        "--seeds",
+        default=None,
+        help="configurations to use, e.g. 0-9 or 0,3,5 (default: the suite's evaluation set)",
+    )
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    parser.set_defaults(handler=_cmd_eval)
+
+    parser = subparsers.add_parser(
+        "tasks",
+        help="list the tasks of each suite",
+        description="List every task per suite: grid, marker cap, budget, gym id and the "
+        "documented parameters with their defaults.",
+    )
+    parser.add_argument("--suite", default=None, help="only this suite (hprl or lelis)")
+    parser.set_defaults(handler=_cmd_tasks)
+
+    parser = subparsers.add_parser(
+        "show",
+        help="show a task's start state",
+        description="Print configuration --seed of a task as a terminal view; --png also draws it.",
+    )
+    _add_task_arguments(parser)
+    parser.add_argument("--seed", type=int, default=0, help="configuration seed (default 0)")
+    parser.add_argument("--png", metavar="FILE", help="also write a PNG image")
+    parser.add_argument("--cell", type=int, default=None, help="PNG pixels per cell")
+    parser.set_defaults(handler=_cmd_show)
