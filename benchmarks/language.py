@@ -1,0 +1,134 @@
+"""Throughput of the language core: parsing, printing, metrics and the two samplers.
+
+    .venv/bin/python benchmarks/language.py [--programs 2000] [--tokens 40] [--repeats 5] \
+        [--seed 0] [--json PATH]
+
+The corpus is --programs distinct random programs (lelis sampler, fresh programs) whose length
+is within 2 tokens of --tokens. Each row times one operation over the whole corpus, --repeats
+times, and reports the median as programs per second and microseconds per program. Sampler
+rows time --programs calls of the sampler. One thread, wall clock (`time.perf_counter`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from karel_lang.ast import Program
+from karel_lang.metrics import measure
+from karel_lang.parser import parse
+from karel_lang.printer import to_indented, to_line, to_tokens
+from karel_lang.samplers import DatasetSampler, LelisSampler
+
+
+def corpus(n: int, tokens: int, seed: int) -> list[Program]:
+    """`n` distinct lelis programs of `tokens` ± 2 tokens."""
+    sampler = LelisSampler(seed=seed)
+    seen: dict[str, Program] = {}
+    while len(seen) < n:
+        program = sampler.program()
+        if abs(measure(program).tokens - tokens) <= 2:
+            seen.setdefault(to_line(program), program)
+    return list(seen.values())
+
+
+def timed(operation: Callable[[], object], repeats: int) -> float:
+    """Median wall-clock seconds of `operation()` over `repeats` runs."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        operation()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def run(n: int, tokens: int, repeats: int, seed: int) -> dict[str, object]:
+    programs = corpus(n, tokens, seed)
+    lines = [to_line(p) for p in programs]
+    indented = [to_indented(p) for p in programs]
+    mean_tokens = statistics.fmean(len(to_tokens(p)) for p in programs)
+    dataset = DatasetSampler("hprl", seed=seed)
+    lelis = LelisSampler(seed=seed)
+
+    def each(function: Callable[[object], object], items: Sequence[object]) -> Callable[[], None]:
+        def loop() -> None:
+            for item in items:
+                function(item)
+
+        return loop
+
+    def calls(function: Callable[[], object]) -> Callable[[], None]:
+        def loop() -> None:
+            for _ in range(n):
+                function()
+
+        return loop
+
+    operations: list[tuple[str, Callable[[], None]]] = [
+        ("parse (one-line form)", each(parse, lines)),
+        ("parse (indented form)", each(parse, indented)),
+        ("print to_line", each(to_line, programs)),
+        ("print to_indented", each(to_indented, programs)),
+        ("print to_tokens", each(to_tokens, programs)),
+        ("metrics.measure", each(measure, programs)),
+        ("DatasetSampler(hprl).program", calls(dataset.program)),
+        ("LelisSampler.program (4/6)", calls(lelis.program)),
+        ("LelisSampler.sequence (2/4)", calls(lelis.sequence)),
+        ("LelisSampler.statement (2/4)", calls(lelis.statement)),
+    ]
+    rows = []
+    for name, operation in operations:
+        seconds = timed(operation, repeats)
+        rows.append(
+            {
+                "operation": name,
+                "per_second": n / seconds,
+                "us_per_program": seconds / n * 1e6,
+            }
+        )
+    return {
+        "programs": n,
+        "mean_tokens": mean_tokens,
+        "repeats": repeats,
+        "seed": seed,
+        "python": sys.version.split()[0],
+        "machine": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "rows": rows,
+    }
+
+
+def print_table(result: dict[str, object]) -> None:
+    print(
+        f"{result['programs']} programs, {result['mean_tokens']:.1f} tokens on average, "
+        f"median of {result['repeats']} runs (Python {result['python']})"
+    )
+    print(f"{'operation':32} {'programs/s':>12} {'us/program':>11}")
+    for row in result["rows"]:  # type: ignore[attr-defined]
+        print(f"{row['operation']:32} {row['per_second']:12,.0f} {row['us_per_program']:11.1f}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--programs", type=int, default=2000, help="corpus size (default 2000)")
+    parser.add_argument("--tokens", type=int, default=40, help="program length (default 40)")
+    parser.add_argument("--repeats", type=int, default=5, help="runs per row (default 5)")
+    parser.add_argument("--seed", type=int, default=0, help="corpus and sampler seed")
+    parser.add_argument("--json", type=Path, metavar="PATH", help="also write the result here")
+    args = parser.parse_args(argv)
+    result = run(args.programs, args.tokens, args.repeats, args.seed)
+    print_table(result)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
