@@ -22,8 +22,10 @@ from karel_lang.errors import (
     VocabularyError,
 )
 from karel_lang.kworld import format_kworld, load_kworld, parse_kworld, save_kworld
+from karel_lang.metrics import ProgramMetrics, measure
 from karel_lang.parser import parse, parse_any, parse_composed
 from karel_lang.printer import to_indented, to_line, to_tokens
+from karel_lang.samplers import DatasetSampler, LelisSampler
 from karel_lang.visitor import Transformer, Visitor, children, iter_nodes, replace
 from karel_lang.world import Direction, World, random_world
 
@@ -31,6 +33,7 @@ __all__ = [
     "Action",
     "ActionKind",
     "ComposedProgram",
+    "DatasetSampler",
     "Direction",
     "If",
     "IfElse",
@@ -38,21 +41,24 @@ __all__ = [
     "KarelSyntaxError",
     "KarelValueError",
     "KarelWorldError",
+    "LelisSampler",
     "Node",
     "Not",
     "Perception",
     "PerceptionKind",
     "Program",
+    "ProgramMetrics",
     "Repeat",
-    "VocabularyError",
-    "Visitor",
     "Transformer",
+    "Visitor",
+    "VocabularyError",
     "While",
     "World",
     "children",
     "format_kworld",
     "iter_nodes",
     "load_kworld",
+    "measure",
     "parse",
     "parse_any",
     "parse_composed",
