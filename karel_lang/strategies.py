@@ -15,7 +15,12 @@ towards single actions and short bodies.
 
 from __future__ import annotations
 
-from hypothesis import strategies as st
+try:
+    from hypothesis import strategies as st
+except ImportError as missing:  # hypothesis is a development dependency
+    raise ImportError(
+        "karel_lang.strategies needs hypothesis; install it with pip install 'karel-prl[dev]'"
+    ) from missing
 
 from karel_lang.ast import (
     MAX_REPEAT,
