@@ -3,9 +3,10 @@ against the production probabilities of SPEC §1.4 (seeded, with 5-sigma toleran
 
 from __future__ import annotations
 
+import json
 import math
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 
 import numpy as np
 import pytest
@@ -116,6 +117,18 @@ def test_lelis_sampler_is_deterministic_per_seed() -> None:
 
     assert draws(9) == draws(9)
     assert draws(9) != draws(10)
+
+
+@pytest.mark.parametrize("make", [lambda: LelisSampler(seed=7), lambda: DatasetSampler(seed=7)])
+def test_state_resumes_exactly(make: Callable[[], LelisSampler | DatasetSampler]) -> None:
+    sampler = make()
+    for _ in range(700):  # well into the second block of uniforms
+        sampler.program()
+    state = json.loads(json.dumps(sampler.get_state()))
+    expected = [to_line(sampler.program()) for _ in range(300)]
+    resumed = make()
+    resumed.set_state(state)
+    assert [to_line(resumed.program()) for _ in range(300)] == expected
 
 
 def test_a_generator_is_used_as_given() -> None:
