@@ -36,6 +36,7 @@ from karel_lang.ast import (
     Repeat,
     While,
 )
+from karel_lang.errors import KarelValueError
 from karel_lang.visitor import Visitor
 
 __all__ = [
@@ -164,6 +165,10 @@ def measure(node: Node) -> ProgramMetrics:
     For example `measure(parse("DEF run m( WHILE c( frontIsClear c) w( move turnLeft w) m)"))`
     is `ProgramMetrics(tokens=12, nodes=4, depth=2, longest_sequence=2)`.
     """
+    if not isinstance(node, Node):
+        raise KarelValueError(
+            f"metrics take an AST node, got {type(node).__name__}; parse program text first"
+        )
     return _Measure().visit(node)
 
 

@@ -16,6 +16,7 @@ from hypothesis import given
 
 from karel_lang import strategies as kst
 from karel_lang.ast import ComposedProgram, Program
+from karel_lang.errors import KarelValueError
 from karel_lang.metrics import (
     ProgramMetrics,
     depth,
@@ -174,6 +175,11 @@ def test_composed() -> None:
     )
     assert isinstance(composed, ComposedProgram)
     assert measure(composed) == ProgramMetrics(5 + 12, 1 + 4, 2, 2)
+
+
+def test_text_is_refused() -> None:
+    with pytest.raises(KarelValueError, match="parse program text first"):
+        measure("DEF run m( move m)")  # type: ignore[arg-type]
 
 
 @given(kst.programs(max_depth=5, max_body=4))
