@@ -176,9 +176,22 @@ def _concat(fragments: Sequence[Fragment]) -> Fragment:
     return [instr for fragment in fragments for instr in fragment]
 
 
-@lru_cache(maxsize=200_000)
 def compile_program(program: Program | ComposedProgram) -> CompiledProgram:
     """The instruction array of `program` (cached by AST value: equal programs share it)."""
+    try:
+        return _compile_cached(program)
+    except RecursionError:
+        # Hashing an AST nested more than ~900 levels deep exceeds Python's recursion limit
+        # (dataclass __hash__ recurses); such a program is compiled, just not cached.
+        return _compile(program)
+
+
+@lru_cache(maxsize=200_000)
+def _compile_cached(program: Program | ComposedProgram) -> CompiledProgram:
+    return _compile(program)
+
+
+def _compile(program: Program | ComposedProgram) -> CompiledProgram:
     if isinstance(program, ComposedProgram):
         programs: tuple[Program, ...] = program.programs
     elif isinstance(program, Program):

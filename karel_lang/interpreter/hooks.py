@@ -87,7 +87,10 @@ class TaskHook:
         rule as a first-class function value built from these addresses, instead of as a
         function-valued argument, which numba would specialise the kernel on and could not
         cache across processes. The first call compiles `step` for `STEP_SIGNATURE` (or loads
-        it from its own cache) and checks that it returns (float64, bool).
+        it from its own cache); compiled for that signature, numba converts the returned
+        values to (float64, bool), so `return 1, False` is fine. If `step` was already
+        compiled for these argument types by a Python-side call, that overload is used and
+        must itself return (float64, bool).
         """
         found = _ADDRESSES.get(self.step)
         if found is not None:
@@ -100,7 +103,9 @@ class TaskHook:
                 f"{STEP_SIGNATURE}: {error}"
             ) from None
         returned = result.signature.return_type
-        if returned != STEP_SIGNATURE.return_type:
+        # A literal bool (`return 0.0, False`) has the data model of a bool: same machine ABI.
+        members = getattr(returned, "types", ())
+        if [types.unliteral(t) for t in members] != list(STEP_SIGNATURE.return_type.types):
             raise KarelValueError(
                 f"task {self.name!r}: step must return (float64 reward, bool done), but it "
                 f"returns {returned}; return float(reward), bool(done)"

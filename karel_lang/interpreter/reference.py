@@ -327,6 +327,9 @@ def run(
         programs = (program,)
     else:
         raise KarelValueError(f"run needs a Program or ComposedProgram, got {program!r}")
+    # Compile the step rule for the contract's signature before any Python-side call, so the
+    # reference calls the very overload the compiled core does (same return-type conversion).
+    hook.addresses()
     builder = _Builder()
     runners = [builder.visit(sub) for sub in programs]
     tstate_array = np.zeros(0, np.int64) if tstate is None else np.asarray(tstate, np.int64)
