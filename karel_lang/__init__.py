@@ -1,4 +1,7 @@
-"""The Karel language and its runtime: AST, parser, printer, vocabularies, masks, world, interpreter."""
+"""The Karel language and its runtime.
+
+AST, parser, printer, vocabularies, masks, world and the shared interpreter.
+"""
 
 from karel_lang.ast import (
     Action,
