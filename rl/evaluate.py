@@ -172,6 +172,26 @@ class Evaluator:
     def max_return(self) -> float:
         return self.task.max_return
 
+    @property
+    def world_batch(self) -> WorldBatch:
+        """The stacked start states the interpreter runs (never modified by a run)."""
+        return self._prepared.batch
+
+    @property
+    def task_state(self) -> np.ndarray:
+        """int64 (N, T): each configuration's initial task state (copied by every run)."""
+        return self._prepared.tstate
+
+    @property
+    def task_params(self) -> np.ndarray:
+        """int64 (P,): the step rule's parameters."""
+        return self._prepared.params
+
+    @property
+    def hook(self) -> TaskHook:
+        """The task's step rule as the interpreter's hook."""
+        return self._prepared.hook
+
     def run(self, program: AnyProgram, *, trace: bool = False) -> BatchResult:
         """The interpreter's raw batch result (final worlds, counters, optional traces)."""
         p = self._prepared

@@ -238,8 +238,8 @@ def step_top_off(walls, markers, agent, tstate, params, action):
     """Progress = (consecutive correct bottom cells from the left up to the agent's column,
     +1 at (H-2, W-2) with all W-2 correct) / (W-1); a marked cell is correct holding 2, an
     unmarked one holding 0. Done at 1.0. params[0] = 1: sparse (1 at done, else 0)."""
-    if action == 1 or action == 2:  # turns change neither the grid nor the agent's column
-        return 0.0, False
+    # Computed after every action, turns included: the first step credits the cells that are
+    # already correct (HPRL's ratio starts at 0, not at the start state's progress).
     height, width = markers.shape
     row, col = agent[0], agent[1]
     score = 0
