@@ -19,6 +19,7 @@ __all__ = ["build_parser", "entry_point", "main"]
 COMMAND_MODULES = (
     "karel_lang.commands.language",
     "karel_lang.commands.world",
+    "karel_lang.commands.run",
     "karel_lang.commands.sample",
     "karel_lang.commands.tokens",
     "karel_lang.commands.tasks",
