@@ -21,11 +21,11 @@ from lark.parsers.lalr_interactive_parser import InteractiveParser
 from karel_lang.errors import KarelError, KarelValueError
 from karel_lang.grammar import grammar_text, terminals
 from karel_lang.masks import (
-    ENDED,
     BatchMasker,
     MaskState,
     first_token_mask,
     mask_table,
+    reference_mask,
     sequence_masks,
 )
 from karel_lang.parser import parse
@@ -161,7 +161,7 @@ def _allowed(vocab: Vocabulary, mask: np.ndarray) -> list[str]:
 # Soundness and completeness
 
 
-@settings(max_examples=40, deadline=None, derandomize=True)
+@settings(max_examples=40)  # each example runs a brute-force search: capped in every profile
 @given(data=st.data(), vocab=st.sampled_from(VOCABS))
 def test_mask_equals_brute_force(data: st.DataObject, vocab: Vocabulary) -> None:
     words = data.draw(viable_prefixes(vocab))
@@ -185,7 +185,7 @@ def test_brute_force_agrees_on_deep_prefixes() -> None:
     for text in prefixes:
         words = text.split()
         state = MaskState(HPRL, words)
-        for slack in (state.min_remaining - 1, state.min_remaining, state.min_remaining + 2):
+        for slack in (state.rest - 1, state.rest, state.rest + 2):
             max_len = len(words) + slack
             expected = brute_force_mask(words, max_len, HPRL)
             assert _allowed(HPRL, state.mask(max_len)) == _allowed(HPRL, expected), text
@@ -202,6 +202,17 @@ def _names(vocab: Vocabulary, *groups: str) -> list[str]:
             "noMarkersPresent",
         ],
         "counts": [f"R={n}" for n in vocab.counts],
+        "statements": [
+            "move",
+            "turnRight",
+            "turnLeft",
+            "pickMarker",
+            "putMarker",
+            "REPEAT",
+            "IF",
+            "IFELSE",
+            "WHILE",
+        ],
     }
     out: list[str] = []
     for group in groups:
@@ -251,7 +262,7 @@ def test_after_the_closing_m_only_pad() -> None:
     for max_len in (12, 13, 45, 10**9):
         assert _allowed(LEAPS, state.mask(max_len)) == ["<pad>"]
     state.step("<pad>")
-    assert state.is_ended and state.config == ENDED
+    assert state.is_ended and state.is_complete
     assert _allowed(LEAPS, state.mask(12)) == ["<pad>"]
 
 
@@ -291,7 +302,6 @@ def _decode_random(vocab: Vocabulary, batch: int, max_len: int, seed: int) -> np
     return np.array(steps).T
 
 
-@settings(max_examples=25, deadline=None, derandomize=True)
 @given(
     seed=st.integers(0, 2**32 - 1),
     max_len=st.integers(5, 48),
@@ -335,7 +345,7 @@ def test_batch_masker_refuses_disallowed_tokens() -> None:
     masker.step(np.array([1, 1, 1]))
     masker.step(np.array([2, 2, 2]))
     assert masker.remaining.tolist() == [6, 6, 6]
-    with pytest.raises(KarelValueError, match=r"row 1: token 'WHILE' .* max_len=9"):
+    with pytest.raises(KarelValueError, match=r"row 1: token 'WHILE' .* with 6 tokens left"):
         masker.step(np.array([4, HPRL.id_of("WHILE"), 4]))
     with pytest.raises(KarelValueError, match="outside the hprl vocabulary"):
         masker.step(np.array([4, 40, 4]))
@@ -359,7 +369,6 @@ def test_first_token_mask_is_run() -> None:
 # Teacher-forced masks
 
 
-@settings(max_examples=20, deadline=None, derandomize=True)
 @given(
     seed=st.integers(0, 2**32 - 1),
     max_len=st.integers(5, 45),
@@ -415,13 +424,46 @@ def test_sequence_masks_reject_invalid_or_too_long_sequences() -> None:
         sequence_masks(ids[None], HPRL, 40)
 
 
-def test_table_is_shared_and_grows_lazily() -> None:
+def test_table_is_shared_and_bounded() -> None:
+    """Keys depend on the top two item levels only, so deep nesting adds no new keys."""
     table = mask_table("hprl")
     assert table is mask_table(HPRL)
-    before = len(table)
     state = MaskState(HPRL, _words("DEF run m("))
-    for _ in range(12):
+    for _ in range(6):
         state.step("WHILE").step("c(").step("frontIsClear").step("c)").step("w(")
-    assert len(table) > before
+    seen = len(table)
+    for _ in range(20):
+        state.step("WHILE").step("c(").step("frontIsClear").step("c)").step("w(")
+    assert len(table) == seen
     assert table.expanded_count <= len(table)
-    assert state.min_remaining == 1 + 12 + 1  # move, twelve w), m)
+    assert state.rest == 1 + 26 + 1  # move, twenty-six w), m)
+    for _ in range(26):
+        state.step("move").step("w)")
+    assert _allowed(HPRL, state.mask(10**6)) == _names(HPRL, "m)", "statements")
+
+
+@given(seed=st.integers(0, 2**32 - 1), vocab=st.sampled_from(VOCABS))
+def test_tables_agree_with_the_reference_on_deep_prefixes(seed: int, vocab: Vocabulary) -> None:
+    """Prefixes of long random programs (deep nesting), every budget from tight to loose."""
+    rng = np.random.default_rng(seed)
+    ids = _decode_random(vocab, 4, 60, seed)
+    for row in ids:
+        cut = int(rng.integers(1, int((row != vocab.pad_id).sum()) + 2))
+        prefix = row[:cut].tolist()
+        state = MaskState(vocab, prefix)
+        for max_len in (len(prefix) + state.rest, len(prefix) + state.rest + 4, 60):
+            assert (state.mask(max_len) == reference_mask(prefix, vocab, max_len)).all()
+
+
+def test_take_copies_rows() -> None:
+    masker = BatchMasker.for_decoding(HPRL, 2, max_len=12)
+    for token in ("run", "m("):
+        masker.step(np.full(2, HPRL.id_of(token)))
+    masker.step(np.array([HPRL.id_of("WHILE"), HPRL.id_of("move")]))
+    beams = masker.take([1, 1, 0])
+    assert beams.batch_size == 3
+    assert (beams.mask()[0] == masker.mask()[1]).all()
+    assert (beams.mask()[2] == masker.mask()[0]).all()
+    beams.step(np.array([HPRL.id_of("m)"), HPRL.id_of("move"), HPRL.id_of("c(")]))
+    assert beams.complete.tolist() == [True, False, False]
+    assert not masker.complete.any()  # the original is untouched

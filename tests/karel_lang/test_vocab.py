@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from karel_lang.ast import Action, ActionKind, Program, Repeat
@@ -145,7 +145,6 @@ def test_batch_round_trip() -> None:
         encode_batch(texts, HPRL, length=8)
 
 
-@settings(max_examples=60, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 2**32 - 1), max_len=st.integers(5, 45))
 def test_round_trip_of_random_programs(seed: int, max_len: int) -> None:
     """encode(decode(ids)) == ids for programs drawn by masked random decoding."""
