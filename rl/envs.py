@@ -29,7 +29,7 @@ from gymnasium import spaces
 from karel_lang.ast import Action, ActionKind, Program
 from karel_lang.errors import KarelValueError
 from karel_lang.interpreter import TaskHook, Termination, WorldBatch, compile_program, run_batch
-from karel_lang.interpreter.core import _perceive
+from karel_lang.interpreter.core import _perceive  # the core's own (no public one yet)
 from karel_lang.world import HPRL_CHANNELS, LELIS_CHANNELS, World
 from rl.tasks import StartState, Task, get_task
 

@@ -13,6 +13,22 @@ Marker-only rules skip the move and turn actions, which cannot change their prog
 such task starts at progress 0, so even the first step is unaffected).
 
 Each rule documents its `tstate` layout; cells are stored as flat indices `row * W + col`.
+
+Where HPRL's code departs from SPEC §3.1 we follow the SPEC, and say so here:
+
+- DoorKey: progress looks at the configuration's key and target cells; HPRL's code tests the
+  fixed cells (5, 2) and (6, 6) left over from an earlier fixed map, and subtracts 0.0001 per
+  extra marker cell.
+- OneStroke: a newly entered cell counts at once; HPRL's code adds it to its visited set after
+  computing the reward, so its credit arrives one action later (the same total whenever the
+  episode ends on a bump or any later action).
+- CleanHouse: garbage comes from SPEC §3.3's 121 candidates; HPRL's code only used the
+  apartment's left 13 columns.
+- TopOff: markers with probability 0.25 (SPEC; HPRL's code passes its `wall_prob` argument).
+  As in HPRL's code the last bottom cell stays empty (`marker_last_cell` changes that).
+- Snake: `putMarker` on a body cell (2 markers, cap 1) leaves it at 2 under the shared
+  semantics (HPRL clips it to 1), and cells where the agent picked or put stay eligible for
+  food (HPRL's one-hot bookkeeping excludes them by accident).
 """
 
 from __future__ import annotations
