@@ -100,14 +100,16 @@ SUITES: Mapping[str, SuiteSpec] = MappingProxyType(
             n_configs=10,
             description="HPRL (ICML 2023) Karel and Karel-Hard problem sets: progress-delta "
             "rewards, marker caps 1 (2 for TopOff, DoorKey, Seeder), 500 calls and 100 actions "
-            "per sub-program, mean over 10 configurations",
+            "per sub-program, mean over 10 configurations; configuration `seed` draws from "
+            "RandomState(seed) in HPRL's generator order",
         ),
         "lelis": SuiteSpec(
             "lelis",
             preset="lelis",
             n_configs=16,
             description="Carvalho et al. (ICLR 2024) / LLM-GS: the 16 fixed start states of "
-            "seeds 0..15, -1 ends an episode, marker cap 10, 10,000 calls, WHILE repeat detector",
+            "seeds 0..15 (RandomState(seed) in the reference's call order), -1 ends an episode, "
+            "marker cap 10, 10,000 calls, WHILE repeat detector",
         ),
     }
 )
