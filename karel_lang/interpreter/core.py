@@ -23,6 +23,8 @@ exact. The stored states are bounded by the calls (one per iteration), and the t
 
 from __future__ import annotations
 
+import itertools
+
 import numba
 import numpy as np
 from numba import types
@@ -47,7 +49,7 @@ from karel_lang.interpreter.results import BatchResult, RunResult, Trace
 from karel_lang.semantics import Semantics
 from karel_lang.world import World
 
-__all__ = ["run", "run_batch"]
+__all__ = ["perceive", "run", "run_batch"]
 
 # Termination codes (karel_lang.interpreter.results.Termination), as kernel constants.
 _FINISHED = 0
@@ -68,8 +70,6 @@ _DC = (0, 1, 0, -1)
 # Offsets that keep the hash keys of agent states and WHILE slots apart from the cells'.
 _AGENT_KEY_BASE = 1 << 40
 _SLOT_KEY_BASE = 1 << 50
-_INITIAL_POOL = 64
-_INITIAL_TRACE = 64
 
 
 @intrinsic
@@ -96,24 +96,25 @@ def _mix(x):
 
 
 @numba.njit(cache=True)
-def _clear(walls, row, col):
-    return 0 <= row < walls.shape[0] and 0 <= col < walls.shape[1] and not walls[row, col]
-
-
-@numba.njit(cache=True)
-def _perceive(kind, walls, markers, row, col, direction):
-    """Perception `kind` (front, left, right, markersPresent, noMarkersPresent)."""
+def perceive(kind, walls, markers, row, col, direction):
+    """Perception `kind` (0 front, 1 left, 2 right is clear, 3 markersPresent,
+    4 noMarkersPresent) of an agent at (row, col) facing `direction`; the core's own rule."""
     if kind == 3:
         return markers[row, col] > 0
     if kind == 4:
         return markers[row, col] == 0
-    if kind == 0:
-        d = direction
-    elif kind == 1:
+    d = direction
+    if kind == 1:
         d = (direction + 3) % 4
-    else:
+    elif kind == 2:
         d = (direction + 1) % 4
-    return _clear(walls, row + _DR[d], col + _DC[d])
+    r = row + _DR[d]
+    c = col + _DC[d]
+    return 0 <= r < walls.shape[0] and 0 <= c < walls.shape[1] and not walls[r, c]
+
+
+# rl/envs.py imports the private name; `perceive` is the supported one.
+_perceive = perceive
 
 
 @numba.njit(cache=True)
@@ -141,17 +142,38 @@ def _execute(
     step_c_address,
     step_jit_address,
     mutates_markers,
-    record,
+    pool_key,
+    pool_slot,
+    pool_agent,
+    pool_markers,
+    table_entry,
+    table_gen,
+    generation_box,
+    t_actions,
+    t_rewards,
+    t_agent,
+    t_markers,
+    t_walls,
+    t_programs,
 ):
+    """Run the program on every world. All scratch memory comes from the caller and nothing is
+    reallocated here: an array reassigned inside the loop makes numba keep the loop's state in
+    memory and slows every instruction about tenfold. When the loop-detector pool is too small
+    the kernel stops and reports `overflow`; steps beyond the trace buffers' capacity are
+    counted (`offsets[-1]`) but not recorded. Either way the caller reruns with more room,
+    which gives the same results: the inputs are only read."""
     step = _step_function(step_c_address, step_jit_address)
     n_worlds, height, width = walls_in.shape
-    cells = height * width
     blocked_move = sem[0]
     invalid_marker = sem[1]
     marker_cap = sem[2]
     max_calls = sem[3]
     max_actions = sem[4]
     detect = sem[5] != 0 and n_while > 0
+    pool_size = pool_key.shape[0]
+    mask = np.uint64(table_entry.shape[0] - 1)
+    trace_size = t_actions.shape[0]
+    record = trace_size > 0
 
     walls = walls_in.copy()
     markers = markers_in.copy()
@@ -162,33 +184,15 @@ def _execute(
     out_reasons = np.zeros(n_worlds, np.int8)
     out_returns = np.zeros(n_worlds, np.float64)
     out_programs = np.zeros(n_worlds, np.int64)
-    counters = np.zeros(max(n_repeat, 1), np.int64)
-
-    # Loop-detector memory: a pool of seen states and a hash table over it.
-    pool_size = _INITIAL_POOL if detect else 1
-    pool_key = np.empty(pool_size, np.uint64)
-    pool_slot = np.empty(pool_size, np.int64)
-    pool_agent = np.empty((pool_size, 3), np.int64)
-    pool_markers = np.empty((pool_size, cells if detect else 1), np.int16)
-    table_size = 2 * pool_size
-    table_entry = np.empty(table_size, np.int64)
-    table_gen = np.zeros(table_size, np.int64)
-    cell_keys = np.empty(cells if detect else 1, np.uint64)
-    if detect:
-        for i in range(cells):
-            cell_keys[i] = _mix(i + 1)
-    generation = 0
-
-    # Trace buffers, concatenated over worlds; offsets[b] is where world b's steps begin.
-    trace_size = _INITIAL_TRACE if record else 0
-    t_actions = np.empty(trace_size, np.int8)
-    t_rewards = np.empty(trace_size, np.float64)
-    t_agent = np.empty((trace_size, 3), np.int64)
-    t_markers = np.empty((trace_size, height, width), np.int16)
-    t_walls = np.empty((trace_size, height, width), np.bool_)
-    t_programs = np.empty(trace_size, np.int16)
     offsets = np.zeros(n_worlds + 1, np.int64)
+    counters = np.zeros(max(n_repeat, 1), np.int64)
+    cell_keys = np.empty(height * width if detect else 1, np.uint64)
+    if detect:
+        for i in range(height * width):
+            cell_keys[i] = _mix(i + 1)
+    generation = generation_box[0]
     n_steps = 0
+    overflow = False
 
     for b in range(n_worlds):
         w = walls[b]
@@ -200,8 +204,6 @@ def _execute(
         total_calls = 0
         n_programs = 0
         reason = _FINISHED
-        generation += 1  # noqa: SIM113 - a table stamp, not an index
-        n_seen = 0
         marker_hash = np.uint64(0)
         stale = False
         if detect:
@@ -213,6 +215,9 @@ def _execute(
             pc = starts[p]
             calls = 0
             actions = 0
+            # The WHILE slots of one sub-program are its own, so its memory starts empty.
+            generation += 1
+            n_seen = 0
             while True:
                 op = code[pc, 0]
                 if op == OP_ACT:
@@ -226,7 +231,7 @@ def _execute(
                     if action == 0:
                         nrow = row + _DR[direction]
                         ncol = col + _DC[direction]
-                        clear = _clear(w, nrow, ncol)
+                        clear = 0 <= nrow < height and 0 <= ncol < width and not w[nrow, ncol]
                         if clear and not crossing:
                             ag[0] = nrow
                             ag[1] = ncol
@@ -257,24 +262,18 @@ def _execute(
                     ret += reward
                     if mutates_markers:
                         stale = True
-                    if record:
-                        if n_steps == t_actions.shape[0]:
-                            grown = 2 * n_steps
-                            t_actions = _grow1(t_actions, grown)
-                            t_rewards = _grow1(t_rewards, grown)
-                            t_programs = _grow1(t_programs, grown)
-                            t_agent = _grow2(t_agent, grown)
-                            t_markers = _grow3(t_markers, grown)
-                            t_walls = _grow3(t_walls, grown)
+                    if record and n_steps < trace_size:
                         t_actions[n_steps] = action
                         t_rewards[n_steps] = reward
                         t_programs[n_steps] = p
                         t_agent[n_steps, 0] = ag[0]
                         t_agent[n_steps, 1] = ag[1]
                         t_agent[n_steps, 2] = ag[2]
-                        t_markers[n_steps] = m
-                        t_walls[n_steps] = w
-                        n_steps += 1
+                        for r in range(height):
+                            for c in range(width):
+                                t_markers[n_steps, r, c] = m[r, c]
+                                t_walls[n_steps, r, c] = w[r, c]
+                    n_steps += 1
                     if crashed:
                         reason = _CRASH
                         break
@@ -290,7 +289,22 @@ def _execute(
                     pc += 1
                 elif op == OP_COND:
                     calls += 1
-                    value = _perceive(code[pc, 1], w, m, ag[0], ag[1], ag[2])
+                    kind = code[pc, 1]
+                    row = ag[0]
+                    col = ag[1]
+                    if kind == 3:
+                        value = m[row, col] > 0
+                    elif kind == 4:
+                        value = m[row, col] == 0
+                    else:
+                        d = ag[2]
+                        if kind == 1:
+                            d = (d + 3) % 4
+                        elif kind == 2:
+                            d = (d + 1) % 4
+                        nrow = row + _DR[d]
+                        ncol = col + _DC[d]
+                        value = 0 <= nrow < height and 0 <= ncol < width and not w[nrow, ncol]
                     if code[pc, 2] != 0:
                         value = not value
                     if calls > max_calls:
@@ -326,7 +340,6 @@ def _execute(
                             ^ _mix(_AGENT_KEY_BASE + (row * width + col) * 4 + direction)
                             ^ _mix(_SLOT_KEY_BASE + slot)
                         )
-                        mask = np.uint64(table_size - 1)
                         index = np.int64(key & mask)
                         seen = False
                         while table_gen[index] == generation:
@@ -354,25 +367,8 @@ def _execute(
                             reason = _LOOP
                             break
                         if n_seen == pool_size:
-                            # Grow the pool and rebuild the table from this episode's entries.
-                            pool_size *= 2
-                            pool_key = _grow1(pool_key, pool_size)
-                            pool_slot = _grow1(pool_slot, pool_size)
-                            pool_agent = _grow2(pool_agent, pool_size)
-                            pool_markers = _grow2(pool_markers, pool_size)
-                            table_size = 2 * pool_size
-                            table_entry = np.empty(table_size, np.int64)
-                            table_gen = np.zeros(table_size, np.int64)
-                            mask = np.uint64(table_size - 1)
-                            for e in range(n_seen):
-                                j = np.int64(pool_key[e] & mask)
-                                while table_gen[j] == generation:
-                                    j = np.int64((np.uint64(j) + np.uint64(1)) & mask)
-                                table_gen[j] = generation
-                                table_entry[j] = e
-                            index = np.int64(key & mask)
-                            while table_gen[index] == generation:
-                                index = np.int64((np.uint64(index) + np.uint64(1)) & mask)
+                            overflow = True
+                            break
                         pool_key[n_seen] = key
                         pool_slot[n_seen] = slot
                         pool_agent[n_seen, 0] = row
@@ -390,8 +386,10 @@ def _execute(
                     break
             total_calls += calls
             total_actions += actions
-            if reason in (_CRASH, _TASK_DONE):
+            if overflow or reason in (_CRASH, _TASK_DONE):
                 break
+        if overflow:
+            break
 
         out_actions[b] = total_actions
         out_calls[b] = total_calls
@@ -399,6 +397,7 @@ def _execute(
         out_returns[b] = ret
         out_programs[b] = n_programs
     offsets[n_worlds] = n_steps
+    generation_box[0] = generation
 
     return (
         walls,
@@ -411,34 +410,66 @@ def _execute(
         out_returns,
         out_programs,
         offsets,
-        t_actions[:n_steps],
-        t_rewards[:n_steps],
-        t_agent[:n_steps],
-        t_markers[:n_steps],
-        t_walls[:n_steps],
-        t_programs[:n_steps],
+        overflow,
     )
 
 
-@numba.njit(cache=True)
-def _grow1(array, size):
-    out = np.empty(size, array.dtype)
-    out[: array.shape[0]] = array
-    return out
+class _LoopMemory:
+    """Reusable scratch for the WHILE repeat detector of worlds with `cells` cells.
+
+    `capacity` states per sub-program (each detector check follows a condition call, so
+    `max_calls` states always suffice); the hash table has twice as many power-of-two slots.
+    Reused across calls; the kernel stamps table entries with a generation number that only
+    grows, so nothing is cleared between episodes.
+    """
+
+    def __init__(self, cells: int, capacity: int) -> None:
+        self.capacity = capacity
+        table = 1 << max(1, (2 * capacity - 1).bit_length())
+        self.key = np.empty(capacity, np.uint64)
+        self.slot = np.empty(capacity, np.int64)
+        self.agent = np.empty((capacity, 3), np.int64)
+        self.markers = np.empty((capacity, cells), np.int16)
+        self.entry = np.empty(table, np.int64)
+        self.gen = np.zeros(table, np.int64)
+        self.generation = np.zeros(1, np.int64)
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        return (
+            self.key,
+            self.slot,
+            self.agent,
+            self.markers,
+            self.entry,
+            self.gen,
+            self.generation,
+        )
 
 
-@numba.njit(cache=True)
-def _grow2(array, size):
-    out = np.empty((size, array.shape[1]), array.dtype)
-    out[: array.shape[0]] = array
-    return out
+_INITIAL_CAPACITY = 512
+_LOOP_MEMORY: dict[int, _LoopMemory] = {}
+_NO_LOOP_MEMORY = _LoopMemory(1, 1)
 
 
-@numba.njit(cache=True)
-def _grow3(array, size):
-    out = np.empty((size, array.shape[1], array.shape[2]), array.dtype)
-    out[: array.shape[0]] = array
-    return out
+def _loop_memory(cells: int, capacity: int) -> _LoopMemory:
+    memory = _LOOP_MEMORY.get(cells)
+    if memory is None or memory.capacity < capacity:
+        memory = _LOOP_MEMORY[cells] = _LoopMemory(cells, capacity)
+    return memory
+
+
+def _trace_buffers(steps: int, height: int, width: int) -> tuple[np.ndarray, ...]:
+    return (
+        np.empty(steps, np.int8),
+        np.empty(steps, np.float64),
+        np.empty((steps, 3), np.int64),
+        np.empty((steps, height, width), np.int16),
+        np.empty((steps, height, width), np.bool_),
+        np.empty(steps, np.int16),
+    )
+
+
+_NO_TRACE = _trace_buffers(0, 1, 1)
 
 
 _EMPTY_TSTATE: dict[int, np.ndarray] = {}
@@ -488,35 +519,51 @@ def run_batch(
             )
     params = _EMPTY_PARAMS if params is None else _task_array(params, 1, "params")
     step_c_address, step_jit_address = hook.addresses()
-    out = _execute(
-        compiled.code,
-        compiled.starts,
-        compiled.n_while,
-        compiled.n_repeat,
-        semantics.packed,
-        batch.walls,
-        batch.markers,
-        batch.agent,
-        tstate,
-        params,
-        step_c_address,
-        step_jit_address,
-        bool(hook.mutates_markers),
-        bool(trace),
-    )
+    _, height, width = batch.walls.shape
+    detect = semantics.loop_detector and compiled.n_while > 0
+    capacity = min(semantics.max_calls, _INITIAL_CAPACITY)
+    if trace:
+        # Exact when the action limit bounds the run; otherwise a guess, refined below.
+        per_program = semantics.max_actions or 256
+        steps = n_worlds * len(compiled.starts) * per_program
+    else:
+        steps = 0
+    while True:
+        memory = _loop_memory(height * width, capacity) if detect else _NO_LOOP_MEMORY
+        buffers = _trace_buffers(steps, height, width) if trace else _NO_TRACE
+        out = _execute(
+            compiled.code,
+            compiled.starts,
+            compiled.n_while,
+            compiled.n_repeat,
+            semantics.packed,
+            batch.walls,
+            batch.markers,
+            batch.agent,
+            tstate,
+            params,
+            step_c_address,
+            step_jit_address,
+            bool(hook.mutates_markers),
+            *memory.arrays(),
+            *buffers,
+        )
+        if out[10]:  # the loop-detector memory overflowed: rerun with more (at most max_calls)
+            if memory.capacity >= semantics.max_calls:
+                raise RuntimeError("loop-detector memory overflow with max_calls states (a bug)")
+            capacity = min(semantics.max_calls, 4 * memory.capacity)
+            continue
+        needed = int(out[9][-1])
+        if trace and needed > steps:  # the trace did not fit: rerun with the exact size
+            steps = needed
+            continue
+        break
     traces = None
     if trace:
-        offsets = out[9]
+        offsets = out[9].tolist()
         traces = tuple(
-            Trace(
-                actions=out[10][start:end],
-                rewards=out[11][start:end],
-                agent=out[12][start:end],
-                markers=out[13][start:end],
-                walls=out[14][start:end],
-                programs=out[15][start:end],
-            )
-            for start, end in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True)
+            Trace(*(array[start:end] for array in buffers))
+            for start, end in itertools.pairwise(offsets)
         )
     return BatchResult(*out[:9], traces=traces)
 
