@@ -166,27 +166,33 @@ def compiled_rows(repeats: int, min_time: float, seed: int, n_random: int) -> li
     return rows
 
 
-def reference_rows(repeats: int, seed: int, n_random: int) -> list[dict]:
+def reference_rows(repeats: int, min_time: float, seed: int, n_random: int) -> list[dict]:
+    """The reference on two workloads, each next to the compiled core on the same one."""
     rows = []
     open12 = open_worlds(16, 12, seed)
     heavy = parse(WHILE_HEAVY)
     no_detector = Semantics.lelis().replace(loop_detector=False)
-    seconds, actions = measure(
-        lambda: sum(r.actions for r in reference.run_batch(heavy, open12, no_detector)),
-        max(1, repeats // 2),
-        0.0,
-    )
-    rows.append(row("while-heavy [reference]", 16, "lelis, detector off", seconds, actions))
+    lelis = Semantics.lelis()
     random8 = random_worlds(16, 8, seed)
     programs = LelisSampler(seed=seed).programs(max(1, n_random // 10))
-    lelis = Semantics.lelis()
+    workloads = (
+        ("while-heavy", "lelis, detector off", [heavy], open12, no_detector),
+        (f"random-lelis ({len(programs)})", "lelis", programs, random8, lelis),
+    )
+    for name, label, group, batch, semantics in workloads:
 
-    def call_all() -> int:
-        return sum(r.actions for p in programs for r in reference.run_batch(p, random8, lelis))
+        def slow(group: list = group, batch: WorldBatch = batch, semantics=semantics) -> int:
+            return sum(r.actions for p in group for r in reference.run_batch(p, batch, semantics))
 
-    seconds, actions = measure(call_all, max(1, repeats // 2), 0.0)
-    n = len(programs)
-    rows.append(row("random-lelis [reference]", 16, "lelis", seconds / n, actions / n))
+        def fast(group: list = group, batch: WorldBatch = batch, semantics=semantics) -> int:
+            return sum(int(run_batch(p, batch, semantics).actions.sum()) for p in group)
+
+        slow_seconds, actions = measure(slow, max(1, repeats // 2), 0.0)
+        fast_seconds, _ = measure(fast, repeats, min_time)
+        n = len(group)
+        entry = row(f"{name} [reference]", len(batch), label, slow_seconds / n, actions / n)
+        entry["speedup_of_compiled"] = slow_seconds / fast_seconds
+        rows.append(entry)
     return rows
 
 
@@ -239,6 +245,11 @@ def print_table(rows: list[dict]) -> None:
         print(
             f"{r['program']:<26} {r['worlds']:>6}  {r['semantics']:<31} "
             f"{r['actions_per_call']:>12.1f} {r['us_per_call']:>10.1f} {r['actions_per_s']:>12.3g}"
+            + (
+                f"   (compiled: {r['speedup_of_compiled']:.0f}x faster)"
+                if "speedup_of_compiled" in r
+                else ""
+            )
         )
 
 
@@ -255,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = compiled_rows(args.repeats, args.min_time, args.seed, args.random_programs)
     if not args.no_reference:
-        rows += reference_rows(args.repeats, args.seed, args.random_programs)
+        rows += reference_rows(args.repeats, args.min_time, args.seed, args.random_programs)
     print_table(rows)
     startup = startup_rows() if args.startup else {}
     for key, value in startup.items():

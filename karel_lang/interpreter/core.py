@@ -24,6 +24,7 @@ exact. The stored states are bounded by the calls (one per iteration), and the t
 from __future__ import annotations
 
 import itertools
+from typing import Any
 
 import numba
 import numpy as np
@@ -142,6 +143,8 @@ def _execute(
     step_c_address,
     step_jit_address,
     mutates_markers,
+    counters,
+    cell_keys,
     pool_key,
     pool_slot,
     pool_agent,
@@ -179,17 +182,10 @@ def _execute(
     markers = markers_in.copy()
     agent = agent_in.copy()
     tstate = tstate_in.copy()
-    out_actions = np.zeros(n_worlds, np.int64)
-    out_calls = np.zeros(n_worlds, np.int64)
-    out_reasons = np.zeros(n_worlds, np.int8)
+    # Per world: actions, calls, termination reason, sub-programs started.
+    out_counts = np.zeros((n_worlds, 4), np.int64)
     out_returns = np.zeros(n_worlds, np.float64)
-    out_programs = np.zeros(n_worlds, np.int64)
     offsets = np.zeros(n_worlds + 1, np.int64)
-    counters = np.zeros(max(n_repeat, 1), np.int64)
-    cell_keys = np.empty(height * width if detect else 1, np.uint64)
-    if detect:
-        for i in range(height * width):
-            cell_keys[i] = _mix(i + 1)
     generation = generation_box[0]
     n_steps = 0
     overflow = False
@@ -391,11 +387,11 @@ def _execute(
         if overflow:
             break
 
-        out_actions[b] = total_actions
-        out_calls[b] = total_calls
-        out_reasons[b] = reason
+        out_counts[b, 0] = total_actions
+        out_counts[b, 1] = total_calls
+        out_counts[b, 2] = reason
+        out_counts[b, 3] = n_programs
         out_returns[b] = ret
-        out_programs[b] = n_programs
     offsets[n_worlds] = n_steps
     generation_box[0] = generation
 
@@ -404,14 +400,20 @@ def _execute(
         markers,
         agent,
         tstate,
-        out_actions,
-        out_calls,
-        out_reasons,
+        out_counts,
         out_returns,
-        out_programs,
         offsets,
         overflow,
     )
+
+
+@numba.njit(cache=True)
+def _cell_keys(cells):
+    """The random key of each cell in the linear marker hash."""
+    keys = np.empty(cells, np.uint64)
+    for i in range(cells):
+        keys[i] = _mix(i + 1)
+    return keys
 
 
 class _LoopMemory:
@@ -425,6 +427,7 @@ class _LoopMemory:
 
     def __init__(self, cells: int, capacity: int) -> None:
         self.capacity = capacity
+        self.cell_keys = _cell_keys(cells)
         table = 1 << max(1, (2 * capacity - 1).bit_length())
         self.key = np.empty(capacity, np.uint64)
         self.slot = np.empty(capacity, np.int64)
@@ -436,6 +439,7 @@ class _LoopMemory:
 
     def arrays(self) -> tuple[np.ndarray, ...]:
         return (
+            self.cell_keys,
             self.key,
             self.slot,
             self.agent,
@@ -447,6 +451,8 @@ class _LoopMemory:
 
 
 _INITIAL_CAPACITY = 512
+# REPEAT counters, shared by all calls (the kernel holds the GIL, so calls never overlap).
+_COUNTERS = [np.zeros(64, np.int64)]
 _LOOP_MEMORY: dict[int, _LoopMemory] = {}
 _NO_LOOP_MEMORY = _LoopMemory(1, 1)
 
@@ -481,6 +487,24 @@ def _task_array(value: np.ndarray, ndim: int, what: str) -> np.ndarray:
     if array.ndim != ndim:
         raise KarelValueError(f"{what} must be a {ndim}-D int64 array, got shape {array.shape}")
     return array
+
+
+# The kernel's compiled entry point, taken from the dispatcher after its first call. Calling
+# it skips numba's typing of 27 arguments (over a microsecond a call). Safe because run_batch
+# always passes the same numba types: the program's read-only int arrays and Python ints, the
+# read-only packed semantics, the WorldBatch's and the task arrays' C-contiguous aligned
+# writeable arrays (made so by np.require), Python bools, and the module's own scratch arrays.
+_ENTRY_POINT: list[Any] = []
+
+
+def _call_kernel(*args: Any) -> tuple:
+    if _ENTRY_POINT:
+        return _ENTRY_POINT[0](*args)
+    out = _execute(*args)
+    overload = _execute.overloads.get(tuple(numba.typeof(a) for a in args))
+    if overload is not None:
+        _ENTRY_POINT.append(overload.entry_point)
+    return out
 
 
 def run_batch(
@@ -528,10 +552,13 @@ def run_batch(
         steps = n_worlds * len(compiled.starts) * per_program
     else:
         steps = 0
+    counters = _COUNTERS[0]
+    if counters.shape[0] < compiled.n_repeat:
+        counters = _COUNTERS[0] = np.zeros(2 * compiled.n_repeat, np.int64)
     while True:
         memory = _loop_memory(height * width, capacity) if detect else _NO_LOOP_MEMORY
         buffers = _trace_buffers(steps, height, width) if trace else _NO_TRACE
-        out = _execute(
+        out = _call_kernel(
             compiled.code,
             compiled.starts,
             compiled.n_while,
@@ -545,27 +572,39 @@ def run_batch(
             step_c_address,
             step_jit_address,
             bool(hook.mutates_markers),
+            counters,
             *memory.arrays(),
             *buffers,
         )
-        if out[10]:  # the loop-detector memory overflowed: rerun with more (at most max_calls)
+        if out[7]:  # the loop-detector memory overflowed: rerun with more (at most max_calls)
             if memory.capacity >= semantics.max_calls:
                 raise RuntimeError("loop-detector memory overflow with max_calls states (a bug)")
             capacity = min(semantics.max_calls, 4 * memory.capacity)
             continue
-        needed = int(out[9][-1])
-        if trace and needed > steps:  # the trace did not fit: rerun with the exact size
-            steps = needed
+        if trace and int(out[6][-1]) > steps:  # the trace did not fit: rerun, exact size
+            steps = int(out[6][-1])
             continue
         break
     traces = None
     if trace:
-        offsets = out[9].tolist()
+        offsets = out[6].tolist()
         traces = tuple(
             Trace(*(array[start:end] for array in buffers))
             for start, end in itertools.pairwise(offsets)
         )
-    return BatchResult(*out[:9], traces=traces)
+    walls, markers, agent, final_tstate, counts, returns = out[:6]
+    return BatchResult(
+        walls=walls,
+        markers=markers,
+        agent=agent,
+        tstate=final_tstate,
+        actions=counts[:, 0],
+        calls=counts[:, 1],
+        reasons=counts[:, 2],
+        returns=returns,
+        programs=counts[:, 3],
+        traces=traces,
+    )
 
 
 def run(

@@ -121,7 +121,7 @@ class BatchResult:
     calls: np.ndarray
     """int64 (B,): calls used."""
     reasons: np.ndarray
-    """int8 (B,): `Termination` codes."""
+    """int64 (B,): `Termination` codes."""
     returns: np.ndarray
     """float64 (B,): returns."""
     programs: np.ndarray

@@ -302,3 +302,20 @@ def test_no_task_gives_zero_returns() -> None:
     )
     assert result.returns.tolist() == [0.0, 0.0, 0.0]
     assert result.tstate.shape == (3, 0)
+
+
+def test_loop_memory_grows_past_its_first_size() -> None:
+    # Every iteration adds a marker, so thousands of distinct states pile up in one WHILE's
+    # memory; the core reruns with more room and must agree with the reference.
+    program = parse("DEF run m( WHILE c( frontIsClear c) w( putMarker turnLeft w) m)")
+    semantics = LELIS.replace(marker_cap=5000, max_calls=6000)
+    world = World.empty(5, 5, row=2, col=2)
+    got = run(program, world, semantics, trace=True)
+    want = reference.run(program, world, semantics, trace=True)
+    assert (got.reason, got.actions, got.calls) == (want.reason, want.actions, want.calls)
+    assert got.reason is Termination.BUDGET and got.actions == 4000
+    assert got.world == want.world
+    assert got.trace is not None and want.trace is not None and got.trace.equals(want.trace)
+    # With a cap of 4 the states repeat and the detector fires.
+    small = run(program, world, semantics.replace(marker_cap=4))
+    assert small.reason is Termination.LOOP
