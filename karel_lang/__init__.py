@@ -30,6 +30,7 @@ from karel_lang.metrics import ProgramMetrics, measure
 from karel_lang.parser import parse, parse_any, parse_composed
 from karel_lang.printer import to_indented, to_line, to_tokens
 from karel_lang.samplers import DatasetSampler, LelisSampler
+from karel_lang.semantics import Semantics
 from karel_lang.visitor import Transformer, Visitor, children, iter_nodes, replace
 from karel_lang.vocab import HPRL, LEAPS, Vocabulary, decode, encode, encode_batch, get_vocabulary
 from karel_lang.world import Direction, World, random_world
@@ -58,6 +59,7 @@ __all__ = [
     "Program",
     "ProgramMetrics",
     "Repeat",
+    "Semantics",
     "Transformer",
     "Visitor",
     "Vocabulary",
