@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from karel_lang import strategies as kst
 from karel_lang.ast import ComposedProgram, Program
+from karel_lang.errors import KarelValueError
 from karel_lang.interpreter import (
     NO_TASK,
     BatchResult,
@@ -30,7 +31,7 @@ from karel_lang.interpreter import (
 )
 from karel_lang.samplers import DatasetSampler, LelisSampler
 from karel_lang.semantics import BlockedMove, InvalidMarker, Semantics
-from karel_lang.world import random_world
+from karel_lang.world import World, random_world
 
 # --- test tasks exercising every part of the hook contract -------------------------------------
 
@@ -89,21 +90,26 @@ def _semantics(rng: np.random.Generator, index: int) -> Semantics:
     )
 
 
+def _world(rng: np.random.Generator, height: int, width: int) -> World:
+    """A random world of that size; walls, marker density and counts vary between draws."""
+    while True:
+        try:
+            return random_world(
+                rng,
+                height,
+                width,
+                wall_prob=float(rng.choice([0.0, 0.15, 0.4])),
+                marker_prob=float(rng.choice([0.0, 0.2, 0.6])),
+                max_markers=int(rng.choice([1, 2, 12])),
+                border=bool(rng.random() < 0.7),
+            )
+        except KarelValueError:  # the walls left no free cell: draw again
+            continue
+
+
 def _batch(rng: np.random.Generator, size: int) -> WorldBatch:
     height, width = int(rng.integers(3, 11)), int(rng.integers(3, 11))
-    worlds = [
-        random_world(
-            rng,
-            height,
-            width,
-            wall_prob=float(rng.choice([0.0, 0.15, 0.4])),
-            marker_prob=float(rng.choice([0.0, 0.2, 0.6])),
-            max_markers=int(rng.choice([1, 2, 12])),
-            border=bool(rng.random() < 0.7),
-        )
-        for _ in range(size)
-    ]
-    return WorldBatch.from_worlds(worlds)
+    return WorldBatch.from_worlds([_world(rng, height, width) for _ in range(size)])
 
 
 def _task(rng: np.random.Generator, n_worlds: int):
@@ -164,7 +170,7 @@ def test_lelis_sampler_programs() -> None:
     rng = np.random.default_rng(1)
     sampler = LelisSampler(seed=2)
     reasons = set()
-    for index in range(48):
+    for index in range(96):
         batch = _batch(rng, 3)
         hook, tstate, params = _task(rng, len(batch))
         result = check_program(
@@ -179,7 +185,7 @@ def test_lelis_sampler_programs() -> None:
 def test_dataset_sampler_programs(vocab: str) -> None:
     rng = np.random.default_rng(3 if vocab == "hprl" else 4)
     sampler = DatasetSampler(vocab, seed=5)
-    for index in range(24):
+    for index in range(48):
         batch = _batch(rng, 3)
         hook, tstate, params = _task(rng, len(batch))
         check_program(sampler.program(), batch, _semantics(rng, index), hook, tstate, params)
@@ -188,7 +194,7 @@ def test_dataset_sampler_programs(vocab: str) -> None:
 def test_composed_programs_of_sampled_parts() -> None:
     rng = np.random.default_rng(6)
     sampler = LelisSampler(seed=7)
-    for index in range(24):
+    for index in range(36):
         program = ComposedProgram(tuple(sampler.programs(int(rng.integers(1, 5)))))
         batch = _batch(rng, 3)
         hook, tstate, params = _task(rng, len(batch))
@@ -203,6 +209,27 @@ def test_full_lelis_budget() -> None:
     for semantics in (Semantics.lelis(), Semantics.lelis().replace(loop_detector=False)):
         for program in programs:
             check_program(program, _batch(rng, 2), semantics)
+
+
+def test_while_programs_on_open_worlds() -> None:
+    """Long runs: WHILE programs on open worlds with budgets up to 2,000 calls, where the
+    repeat detector, the budget and task rules that rewrite the world all come into play."""
+    rng = np.random.default_rng(10)
+    sampler = LelisSampler(seed=11)
+    programs = [p for p in sampler.programs(200) if "WHILE" in str(p)][:40]
+    reasons = set()
+    for index, program in enumerate(programs):
+        size = int(rng.integers(5, 13))
+        worlds = [
+            random_world(rng, size, size, wall_prob=0.05, marker_prob=0.1, max_markers=3)
+            for _ in range(2)
+        ]
+        batch = WorldBatch.from_worlds(worlds)
+        semantics = _semantics(rng, index).replace(max_calls=int(rng.integers(200, 2000)))
+        hook, tstate, params = _task(rng, len(batch))
+        result = check_program(program, batch, semantics, hook, tstate, params)
+        reasons.update(int(r) for r in result.reasons)
+    assert {1, 4} <= reasons  # budget and loop detector both reached
 
 
 @given(

@@ -430,3 +430,13 @@ def test_invalid_semantics(changes: dict, message: str) -> None:
 def test_unknown_preset_names_the_choices() -> None:
     with pytest.raises(KarelValueError, match="choose one of lelis, hprl, leaps"):
         Semantics.preset("hprI")
+
+
+def test_semantics_pickle_and_replace_keep_the_packed_form() -> None:
+    import pickle
+
+    semantics = Semantics.hprl(marker_cap=2).replace(blocked_move=BlockedMove.CRASH)
+    restored = pickle.loads(pickle.dumps(semantics))
+    assert restored == semantics
+    assert restored.packed.tolist() == semantics.packed.tolist() == [1, 0, 2, 500, 100, 0]
+    assert not semantics.packed.flags.writeable
