@@ -18,7 +18,13 @@ from a stale kernel cache.
 WHILE repeat detector: each check hashes the state (agent cell and direction, marker counts,
 WHILE slot) with an incremental linear hash of the marker grid, looks it up in an open
 addressing table, and compares the full stored state on every hash match, so a detection is
-exact. The stored states are bounded by the calls (one per iteration), and the tables grow.
+exact. Each check follows a condition call, so a sub-program stores at most `max_calls`
+states. That memory, like the trace buffers, belongs to the caller: the kernel never
+allocates inside its loop (a reassigned array there makes numba keep the loop's state in
+memory, about ten times slower), and when either is too small the wrapper enlarges it and
+reruns the batch, which gives the same results because the inputs are only read. The loop
+memory is reused across calls (module-level scratch; the kernel holds the GIL, so calls never
+overlap), with table entries stamped by an ever-growing generation number instead of cleared.
 """
 
 from __future__ import annotations
