@@ -29,7 +29,7 @@ from gymnasium import spaces
 from karel_lang.ast import Action, ActionKind, Program
 from karel_lang.errors import KarelValueError
 from karel_lang.interpreter import TaskHook, Termination, WorldBatch, compile_program, run_batch
-from karel_lang.interpreter.core import _perceive  # the core's own (no public one yet)
+from karel_lang.interpreter.core import perceive
 from karel_lang.world import HPRL_CHANNELS, LELIS_CHANNELS, World
 from rl.tasks import StartState, Task, get_task
 
@@ -195,7 +195,7 @@ class KarelEnv(gym.Env[np.ndarray, np.int64]):
         assert s is not None  # reset() ran: guaranteed by the callers
         if self.observation_kind == "perceptions":
             return np.array(
-                [_perceive(k, s.walls, s.markers, s.row, s.col, s.direction) for k in range(5)],
+                [perceive(k, s.walls, s.markers, s.row, s.col, s.direction) for k in range(5)],
                 dtype=np.int8,
             )
         return s.world().to_lelis(self._channels).astype(np.float32)
