@@ -88,9 +88,12 @@ class HillClimbing(Strategy):
         return int(self.config.k)
 
     def step(self) -> None:
-        # As in the reference, all k neighbours are drawn before any is evaluated.
-        neighbours = [self.neighbourhood.neighbour() for _ in range(self.k)]
-        for candidate in neighbours:
+        # The reference draws all k neighbours before evaluating any; neighbours are
+        # independent draws given the current program, so drawing each one just before it is
+        # evaluated yields the same sequence of evaluated programs in distribution, without
+        # drawing the ones that a first improvement leaves unused.
+        for _ in range(self.k):
+            candidate = self.neighbourhood.neighbour()
             value = self.evaluate(candidate)
             if value > self.current_return:
                 self.current = candidate
