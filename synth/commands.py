@@ -132,7 +132,13 @@ def _cmd_search(args: argparse.Namespace) -> int:
                  "progress": not args.no_progress and len(seeds) == 1, "gif": args.gif}
             )  # fmt: skip
     if len(jobs) == 1:
-        results = [_run_one(jobs[0])]
+        try:
+            results = [_run_one(jobs[0])]
+        except KeyboardInterrupt:
+            where = jobs[0]["out_dir"]
+            if where is not None and (Path(where) / CHECKPOINT_FILE).exists():
+                print(f"interrupted; continue with: karel search --resume {where}", file=sys.stderr)
+            raise
     else:
         workers = args.workers or os.cpu_count() or 1
         with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
