@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "karel_lang.commands.tokens",
     "karel_lang.commands.tasks",
     "synth.commands",
+    "synth.commands_dataset",
 )
 
 

@@ -1,0 +1,158 @@
+"""The settings of the program dataset generator (SPEC §4), in one frozen, typed value.
+
+Every field is one setting of HPRL's improved generator (NTURobotLearningLab/HPRL
+`karel_env/generator_option_key2door.py`, its defaults in brackets where they differ in name)
+or of how we lay the work out in chunks. The content of a dataset depends on every field except
+`n`, which only says how many programs to keep: a smaller `n` gives a prefix of a larger one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from dataclasses import dataclass
+from typing import Any
+
+from karel_lang.config import option
+from karel_lang.errors import KarelValueError
+from karel_lang.semantics import BlockedMove, InvalidMarker, Semantics
+
+__all__ = ["DatasetConfig", "UnchangedRule"]
+
+
+class UnchangedRule(enum.StrEnum):
+    """How "meaningless" executions (end state == start state) are dropped."""
+
+    DEMO = "demo"
+    """The reference generator: a demonstration whose end state equals its start state is
+    rejected like a failed one (it counts as a try); a program needs 10 demonstrations that
+    each change the state. Such programs are then never kept (SPEC §4's rule follows)."""
+    PROGRAM = "program"
+    """SPEC §4's wording read literally: demonstrations are collected regardless, and the
+    program is dropped when none of its 10 demonstrations changes the state."""
+
+
+@dataclass(frozen=True, slots=True)
+class DatasetConfig:
+    """How `karel dataset` generates programs and their demonstrations.
+
+    The defaults reproduce HPRL's dataset (SPEC §4): the hprl dataset sampler, the rewrite and
+    filter rules, 10 demonstrations of 2..50 states from random 8×8 states, executed with a
+    blocked move ending the demonstration as an error.
+    """
+
+    n: int = option(1000, "programs to keep")
+    seed: int = option(0, "random seed: the dataset is a function of the seed and the settings")
+    chunk_size: int = option(
+        5000,
+        "programs per chunk file (each chunk is generated from its own seed, so the dataset "
+        "depends on this setting)",
+    )
+    max_depth: int = option(6, "sampler: a statement deeper than this becomes an action")
+    max_nesting: int = option(4, "sampler: a statement nested deeper than this becomes an action")
+    token_limit: int = option(
+        40,
+        "keep programs of fewer tokens than this (the reference generator keeps <= 40, its "
+        "loaders then drop the 40-token ones)",
+    )
+    max_repeat: int = option(
+        9, "drop programs whose longest repeated token substring is at least this long"
+    )
+    height: int = option(8, "rows of the random demonstration states (border included)")
+    width: int = option(8, "columns of the random demonstration states (border included)")
+    wall_prob: float = option(0.15, "probability that an inner cell of a start state is a wall")
+    marker_prob: float = option(0.15, "probability that a free cell of a start state has a marker")
+    demos: int = option(10, "demonstrations per program")
+    max_tries: int = option(100, "start states tried per program before it is dropped")
+    min_states: int = option(2, "shortest demonstration kept, in states (start state included)")
+    max_states: int = option(50, "longest demonstration kept, in states (start state included)")
+    max_calls: int = option(
+        220,
+        "call budget of one demonstration (actions + conditions); a demonstration that exhausts "
+        "it is an error (the reference: 220 statement calls)",
+    )
+    unchanged: UnchangedRule = option(  # noqa: RUF009 - option() wraps dataclasses.field
+        UnchangedRule.DEMO,
+        "demo: reject each demonstration that leaves the state unchanged (the reference "
+        "generator); program: drop a program only when all its demonstrations do",
+        choices=tuple(UnchangedRule),
+    )
+    train_fraction: float = option(0.85, "share of programs in the training split")
+    compression: int = option(
+        0,
+        "gzip level 1..9 for the s_h arrays (0: none, as the reference; 1 makes files ~4x "
+        "smaller for a tenth more time); files only, the content is the same",
+    )
+
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "unchanged", UnchangedRule(self.unchanged))
+        except ValueError:
+            raise KarelValueError(
+                f"unchanged must be one of {', '.join(UnchangedRule)}, got {self.unchanged!r}"
+            ) from None
+        _check_int("n", self.n, 1)
+        _check_int("seed", self.seed, 0)
+        _check_int("chunk_size", self.chunk_size, 1)
+        _check_int("max_depth", self.max_depth, 0)
+        _check_int("max_nesting", self.max_nesting, 0)
+        # `DEF run m( action m)` has 5 tokens: a smaller limit keeps nothing.
+        _check_int("token_limit", self.token_limit, 6)
+        _check_int("max_repeat", self.max_repeat, 1)
+        _check_int("height", self.height, 3)
+        _check_int("width", self.width, 3)
+        _check_int("demos", self.demos, 1)
+        _check_int("max_tries", self.max_tries, self.demos)
+        _check_int("min_states", self.min_states, 2)
+        _check_int("max_states", self.max_states, self.min_states)
+        _check_int("max_calls", self.max_calls, 1)
+        _check_int("compression", self.compression, 0)
+        if self.compression > 9:
+            raise KarelValueError(f"compression is a gzip level 0..9, got {self.compression}")
+        for name in ("wall_prob", "marker_prob"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
+                raise KarelValueError(f"{name} must be a probability in [0, 1), got {value!r}")
+        if not isinstance(self.train_fraction, (int, float)) or not (
+            0.0 < self.train_fraction < 1.0
+        ):
+            raise KarelValueError(
+                f"train_fraction must be strictly between 0 and 1, got {self.train_fraction!r}"
+            )
+
+    @property
+    def max_actions(self) -> int:
+        """Actions after which a run can stop: one more than a kept demonstration can have."""
+        return self.max_states
+
+    def semantics(self) -> Semantics:
+        """The execution rules of a demonstration: HPRL's generator world (`karel_option.py`
+        with `make_error=True`): a blocked move is an error, pick/put are clipped to 0..1
+        markers, no loop detector. The run stops after `max_states` actions, which already
+        makes the demonstration too long, so stopping there decides exactly what running on
+        would."""
+        return Semantics(
+            blocked_move=BlockedMove.CRASH,
+            invalid_marker=InvalidMarker.NOTHING,
+            marker_cap=1,
+            max_calls=self.max_calls,
+            max_actions=self.max_actions,
+            loop_detector=False,
+        )
+
+    def generation_settings(self) -> dict[str, Any]:
+        """Every setting that decides the content of the chunks (all but `n` and
+        `compression`), recorded in manifests and checked on resume."""
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        del values["n"], values["compression"]
+        values["unchanged"] = str(self.unchanged)
+        return values
+
+    def replace(self, **changes: Any) -> DatasetConfig:
+        """A copy with some settings changed (validated like a new value)."""
+        return dataclasses.replace(self, **changes)
+
+
+def _check_int(name: str, value: object, low: int) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value < low:
+        raise KarelValueError(f"{name} must be an integer >= {low}, got {value!r}")
