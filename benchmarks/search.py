@@ -57,6 +57,18 @@ def _run(job: tuple[str, str, str, int, int, str]) -> dict:
     return result.to_json()
 
 
+def _throughput(task: str, suite: str, method: str, budget: int, seed: int) -> float:
+    """Evaluations/s of one warm search that never stops early (the maximum return is +inf)."""
+    from rl.evaluate import Evaluator
+
+    evaluator = Evaluator(task, suite)
+    warm = RunSpec(method, SearchProblem(task, suite, math.inf), 200, seed, {})
+    run_search(warm, evaluator, progress=False)  # compiles the kernel and the task's rule
+    spec = RunSpec(method, SearchProblem(task, suite, math.inf), budget, seed, {})
+    result = run_search(spec, evaluator, progress=False)
+    return result.evaluations / result.wall_time
+
+
 def _load(path: Path, budget: int) -> SearchResult | None:
     try:
         data = json.loads((path / RESULT_FILE).read_text(encoding="utf-8"))
@@ -75,11 +87,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--runs-dir", default="runs/benchmark-search", help="where runs go")
     parser.add_argument("--json", help="write the table as JSON here")
+    parser.add_argument(
+        "--throughput",
+        type=int,
+        metavar="N",
+        help="instead: time one warm N-evaluation search per task on one core (no early stop) "
+        "and print evaluations/s and the projected time of 10^6 evaluations",
+    )
     args = parser.parse_args(argv)
 
     from rl.tasks import task_names
 
     tasks = args.tasks.split(",") if args.tasks else list(task_names(args.suite))
+    if args.throughput:
+        rows = []
+        print("task | evaluations/s | 10^6 evaluations (min)")
+        print("--- | --- | ---")
+        for task in tasks:
+            rate = _throughput(task, args.suite, args.method, args.throughput, 0)
+            rows.append({"task": task, "evaluations_per_second": rate})
+            print(f"{task} | {rate:,.0f} | {1e6 / rate / 60:.1f}")
+        if args.json:
+            atomic_write_json(
+                args.json,
+                {"suite": args.suite, "method": args.method, "budget": args.throughput,
+                 "rows": rows},
+            )  # fmt: skip
+        return 0
     seeds = parse_seeds(args.seeds)
     root = Path(args.runs_dir) / args.suite / args.method
     results: dict[str, list[SearchResult]] = {task: [] for task in tasks}
