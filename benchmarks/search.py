@@ -25,9 +25,9 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+from karel_lang.config import parse_seeds
 from karel_lang.fileio import atomic_write_json
 from synth.api import SearchProblem, SearchResult
-from synth.commands import parse_seeds
 from synth.runner import RESULT_FILE, RunSpec, run_search
 
 # Published HC (10^6 evaluations, 32 seeds): final mean return and median evaluations to 1.0.

@@ -14,7 +14,9 @@ import types
 import typing
 from typing import Any, TypeVar
 
-__all__ = ["add_config_arguments", "config_from_args", "config_help", "option"]
+from karel_lang.errors import KarelValueError
+
+__all__ = ["add_config_arguments", "config_from_args", "config_help", "option", "parse_seeds"]
 
 C = TypeVar("C")
 
@@ -89,3 +91,27 @@ def config_from_args(config_type: type[C], args: argparse.Namespace, **overrides
             values[f.name] = value
     values.update(overrides)
     return config_type(**values)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """`--seeds` values: `3`, `1-32`, `0,4,7-9` -> the seeds in order, without duplicates."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            if "-" in part:
+                low, high = (int(v) for v in part.split("-", 1))
+                if high < low:
+                    raise ValueError
+                seeds.extend(range(low, high + 1))
+            else:
+                seeds.append(int(part))
+        except ValueError:
+            raise KarelValueError(
+                f"--seeds: {part!r} is not a seed or a range like 1-32 (e.g. --seeds 0,4,7-9)"
+            ) from None
+    if not seeds or min(seeds) < 0:
+        raise KarelValueError("--seeds needs at least one non-negative seed")
+    return list(dict.fromkeys(seeds))

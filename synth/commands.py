@@ -11,34 +11,14 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from karel_lang.config import add_config_arguments
+from karel_lang.config import add_config_arguments, parse_seeds
 from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_json
 from karel_lang.printer import to_indented
 from synth.api import STRATEGIES, SearchProblem, SearchResult, get_strategy
 from synth.runner import CHECKPOINT_FILE, RunSpec, run_search
 
-__all__ = ["parse_seeds", "register", "render_best"]
-
-
-def parse_seeds(text: str) -> list[int]:
-    """`3`, `1-32`, `0,4,7-9` -> the seeds, in order, without duplicates."""
-    seeds: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        try:
-            if "-" in part:
-                low, high = (int(v) for v in part.split("-", 1))
-                if high < low:
-                    raise ValueError
-                seeds.extend(range(low, high + 1))
-            else:
-                seeds.append(int(part))
-        except ValueError:
-            raise KarelError(
-                f"--seeds: {part!r} is not a seed or a range like 1-32 (e.g. --seeds 0,4,7-9)"
-            ) from None
-    return list(dict.fromkeys(seeds))
+__all__ = ["register", "render_best"]
 
 
 def _score_for(task: str, suite: str):  # -> rl.evaluate.Evaluator (imported lazily)

@@ -12,11 +12,12 @@ import sys
 from collections.abc import Sequence
 
 from karel_lang.commands.language import read_program_file, read_text_file
+from karel_lang.config import parse_seeds
 from karel_lang.errors import KarelSyntaxError, KarelValueError
 from karel_lang.parser import parse_any
 from karel_lang.printer import to_line
 
-__all__ = ["parse_params", "parse_seeds", "register"]
+__all__ = ["parse_params", "register"]
 
 
 def parse_params(items: Sequence[str] | None) -> dict[str, str]:
@@ -32,39 +33,13 @@ def parse_params(items: Sequence[str] | None) -> dict[str, str]:
     return params
 
 
-def parse_seeds(text: str | None) -> list[int] | None:
-    """`0,3,5-9` as a list of seeds (None when not given)."""
-    if text is None:
-        return None
-    seeds: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        try:
-            if "-" in part:
-                low, high = (int(v) for v in part.split("-", 1))
-                if high < low:
-                    raise ValueError
-                seeds.extend(range(low, high + 1))
-            else:
-                seeds.append(int(part))
-        except ValueError:
-            raise KarelValueError(
-                f"--seeds: {part!r} is not a seed or a range like 0-15 (e.g. --seeds 0,4,7-9)"
-            ) from None
-    if not seeds or min(seeds) < 0:
-        raise KarelValueError("--seeds needs at least one non-negative seed")
-    return seeds
-
-
 def _evaluator(args: argparse.Namespace):  # -> rl.evaluate.Evaluator (imported lazily)
     from rl.evaluate import Evaluator
 
     return Evaluator(
         args.task,
         args.suite,
-        seeds=parse_seeds(args.seeds),
+        seeds=None if args.seeds is None else parse_seeds(args.seeds),
         **parse_params(args.param),
     )
 
