@@ -84,9 +84,12 @@ class ChunkSummary:
     runs: int
     """`run_batch` calls."""
     seconds: dict[str, float]
-    """Time by phase: sample (sampling and rules), demos (execution and encoding), write."""
+    """Time by phase: sample (sampling and rules), demos (execution and encoding), write.
+    Known only for chunks generated in this process's call: timings are not stored in the
+    chunk file, whose bytes depend only on its content."""
 
     def to_json(self) -> dict[str, Any]:
+        """The deterministic part (stored in the chunk file)."""
         return {
             "index": self.index,
             "programs": self.programs,
@@ -94,7 +97,6 @@ class ChunkSummary:
             "rejections": dict(self.rejections),
             "tries": self.tries,
             "runs": self.runs,
-            "seconds": dict(self.seconds),
         }
 
     @classmethod
@@ -106,7 +108,7 @@ class ChunkSummary:
             rejections={str(k): int(v) for k, v in data["rejections"].items()},
             tries=int(data["tries"]),
             runs=int(data["runs"]),
-            seconds={str(k): float(v) for k, v in data["seconds"].items()},
+            seconds={str(k): float(v) for k, v in data.get("seconds", {}).items()},
         )
 
 
@@ -372,6 +374,7 @@ def generate_dataset(
         temp.unlink()
     chunks = _finished_chunks(directory, config)
     generated: list[int] = []
+    timed: dict[int, ChunkSummary] = {}  # the summaries of chunks made now, with timings
     prefix = _Prefix(config.n)
     prefix.grow(chunks)
     bar = tqdm(total=config.n, unit="prog", desc="dataset", disable=not progress, smoothing=0.1)
@@ -379,8 +382,10 @@ def generate_dataset(
     try:
         if workers == 1:
             while prefix.have < config.n:
-                generated.append(prefix.next)
-                chunks[prefix.next] = _generate_and_read(config, prefix.next, directory)
+                index = prefix.next
+                generated.append(index)
+                timed[index] = generate_chunk(config, index, directory)
+                chunks[index] = read_chunk_index(directory / chunk_name(index), index)
                 had = prefix.have
                 prefix.grow(chunks)
                 bar.update(prefix.have - had)
@@ -405,7 +410,7 @@ def generate_dataset(
                     )
                     for future in done:
                         index = running.pop(future)
-                        future.result()
+                        timed[index] = future.result()
                         chunks[index] = read_chunk_index(directory / chunk_name(index), index)
                         generated.append(index)
                     had = prefix.have
@@ -418,18 +423,16 @@ def generate_dataset(
     return GenerationResult(
         directory=directory,
         programs=result["programs"],
-        chunks=tuple(ChunkSummary.from_json(chunks[i].attributes["summary"]) for i in range(used)),
+        chunks=tuple(
+            timed.get(i) or ChunkSummary.from_json(chunks[i].attributes["summary"])
+            for i in range(used)
+        ),
         contributed=tuple(result["contributed"]),
         generated=tuple(sorted(generated)),
         seconds=time.perf_counter() - started,
         train=result["train"],
         validation=result["validation"],
     )
-
-
-def _generate_and_read(config: DatasetConfig, index: int, directory: Path) -> ChunkIndex:
-    generate_chunk(config, index, directory)
-    return read_chunk_index(directory / chunk_name(index), index)
 
 
 def _merge(
