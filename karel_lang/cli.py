@@ -25,6 +25,7 @@ COMMAND_MODULES = (
     "karel_lang.commands.tasks",
     "synth.commands",
     "synth.commands_dataset",
+    "synth.commands_vae",
 )
 
 

@@ -1,0 +1,109 @@
+"""`karel train-vae`: train the program-embedding VAE on a program dataset (SPEC §5).
+
+    karel train-vae --data DIR --out MODEL_DIR [--latent 64] [--epochs 30] [--resume] ...
+
+Reads the dataset's train and validation splits into memory (`karel dataset` directories, or
+the published LEAPS / HPRL files), trains, and writes MODEL_DIR/model.pt (the best validation
+checkpoint), last.pt (for --resume), config.json and metrics.csv. Every model and training
+setting has its own flag (`karel train-vae --help`). PyTorch is imported only when the command
+runs, so other subcommands start without it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from karel_lang.config import add_config_arguments, config_from_args
+from karel_lang.errors import KarelError
+from synth.vae.config import ModelConfig, TrainConfig
+
+__all__ = ["register"]
+
+
+def _cmd_train_vae(args: argparse.Namespace) -> int:
+    from synth.vae.checkpoint import LAST_FILE, MODEL_FILE
+    from synth.vae.data import load_splits
+    from synth.vae.train import train_vae
+
+    model_config = config_from_args(ModelConfig, args)
+    train_config = config_from_args(TrainConfig, args)
+    out = Path(args.out)
+    if not args.resume and ((out / LAST_FILE).exists() or (out / MODEL_FILE).exists()):
+        raise KarelError(
+            f"{out} already holds a trained model; pass --resume to continue its run, or "
+            "choose another --out"
+        )
+    splits = load_splits(
+        args.data,
+        max_len=model_config.max_len,
+        train_programs=train_config.train_programs,
+        validation_programs=train_config.validation_programs,
+        progress=not args.no_progress,
+    )
+    if splits.train.vocab != model_config.vocabulary:
+        raise KarelError(
+            f"{args.data} uses the {splits.train.vocab.name} vocabulary; pass --vocab "
+            f"{splits.train.vocab.name} to train on it"
+        )
+    print(
+        f"training on {len(splits.train)} programs, validating on {len(splits.validation)} "
+        f"({args.data}) into {args.out}",
+        file=sys.stderr,
+    )
+    result = train_vae(
+        splits,
+        args.out,
+        model_config,
+        train_config,
+        resume=args.resume,
+        progress=not args.no_progress,
+        log=lambda line: print(line, file=sys.stderr),
+    )
+    best = result.best
+    summary = {
+        "out": result.out_dir,
+        "epochs": result.epochs_done,
+        "best_epoch": result.best_epoch,
+        "program_accuracy": None if best is None else best["program_accuracy"],
+        "execution_accuracy": None if best is None else best["execution_accuracy"],
+    }
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    elif best is not None:
+        print(
+            f"{Path(result.out_dir) / 'model.pt'}: epoch {result.best_epoch}, program "
+            f"reconstruction {100 * best['program_accuracy']:.2f}%, execution reconstruction "
+            f"{100 * best['execution_accuracy']:.2f}% (validation, {len(splits.validation)} "
+            "programs)"
+        )
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "train-vae",
+        help="train the program-embedding VAE (HPRL) on a program dataset",
+        description="Train HPRL's program VAE (GRU encoder, grammar-masked GRU decoder, neural "
+        "program executor; loss = program CE + beta KL + lambda executor CE) on the train split "
+        "of DIR, measuring program and execution reconstruction on its validation split after "
+        "every epoch. Writes MODEL_DIR/model.pt (best validation checkpoint), last.pt, "
+        "config.json and metrics.csv; --resume continues an interrupted run.",
+    )
+    parser.add_argument(
+        "--data", required=True, metavar="DIR",
+        help="dataset directory (`karel dataset`, or LEAPS / HPRL HDF5 files)",
+    )  # fmt: skip
+    parser.add_argument("--out", required=True, metavar="MODEL_DIR", help="model directory")
+    parser.add_argument(
+        "--resume", action="store_true", help="continue the run in MODEL_DIR (from last.pt)"
+    )
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    model = parser.add_argument_group("model")
+    add_config_arguments(model, ModelConfig)
+    training = parser.add_argument_group("training")
+    add_config_arguments(training, TrainConfig)
+    parser.set_defaults(handler=_cmd_train_vae)

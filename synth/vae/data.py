@@ -1,0 +1,427 @@
+"""Training data of the VAE: programs with their demonstrations, compact in memory, and batches.
+
+A `DemoSet` holds N programs (token ids padded with `<pad>`) and D demonstrations per program.
+The reference layout (SPEC §4) stores every state one-hot (H×W×8 bools, 512 bytes); here a
+demonstration keeps its walls once (they never change along it) and each state keeps only the
+agent (row, col, direction) and the marker counts (67 bytes), so a few hundred thousand programs
+fit in memory. `batch` turns rows into the tensors one training step needs: the token ids and
+their precomputed grammar masks (SPEC §1.3; computed once for the whole set with
+`karel_lang.masks.sequence_masks` and kept bit-packed) and, for the executor, the one-hot states
+of every step rebuilt from the compact arrays exactly as the reference layout encodes them
+(agent channel = direction, channel 4 walls, channel 5 + n for n markers, on every cell).
+
+Sources: `DemoSet.from_reference` takes programs and demonstrations in the reference layout
+(`program`, `s_h`, `a_h`, `a_h_len` of SPEC §4); `load_splits` reads the train and validation
+splits of a dataset directory through `synth.dataset.loader.open_dataset` (ours, or the
+published LEAPS / HPRL files).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from karel_lang.errors import KarelError, KarelValueError
+from karel_lang.interpreter import WorldBatch
+from karel_lang.masks import sequence_masks
+from karel_lang.semantics import Semantics
+from karel_lang.vocab import ID_DTYPE, Vocabulary, get_vocabulary
+from karel_lang.world import AGENT_CHANNELS, COUNT_CHANNEL_OFFSET, HPRL_CHANNELS, WALL_CHANNEL
+from synth.dataset.config import DatasetConfig
+from synth.dataset.loader import ProgramDataset, open_dataset
+from synth.vae.model import STOP_ACTION
+
+__all__ = [
+    "Batch",
+    "DemoSet",
+    "Splits",
+    "demo_semantics",
+    "load_splits",
+    "one_hot_states",
+]
+
+_IGNORE = -100  # torch's cross-entropy ignore_index
+
+
+def one_hot_states(
+    walls: np.ndarray, markers: np.ndarray, agent: np.ndarray, channels: int = HPRL_CHANNELS
+) -> np.ndarray:
+    """float32 (K, C, H, W): the reference one-hot encoding, channel-first for the CNN.
+
+    `walls` bool (K, H, W), `markers` int (K, H, W), `agent` int (K, 3) = (row, col, dir).
+    Counts above the layout's largest (C - 6) are clipped to it, as the reference's 8-channel
+    layout cannot express them.
+    """
+    count, height, width = walls.shape
+    out = np.zeros((count, channels, height, width), dtype=np.float32)
+    rows = np.arange(count)
+    out[rows, agent[:, 2], agent[:, 0], agent[:, 1]] = 1.0
+    out[:, WALL_CHANNEL] = walls
+    counts = np.clip(markers, 0, channels - COUNT_CHANNEL_OFFSET - 1).astype(np.intp)
+    out[
+        rows[:, None, None],
+        COUNT_CHANNEL_OFFSET + counts,
+        np.arange(height)[None, :, None],
+        np.arange(width)[None, None, :],
+    ] = 1.0
+    return out
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Batch:
+    """The tensors of one training step (see `ProgramVAE.forward` and `Executor.forward`)."""
+
+    tokens: torch.Tensor
+    """int64 (B, T + 1): ids from `DEF`, padded; T is the longest program in the batch."""
+    lengths: torch.Tensor
+    """int64 (B,): tokens per program, `DEF` included."""
+    token_masks: torch.Tensor
+    """bool (B, T, V): the grammar mask of each target position."""
+    token_targets: torch.Tensor
+    """int64 (B, T): the token after each position, `<pad>` after the last, -100 beyond."""
+    demos: dict[str, torch.Tensor] | None
+    """The executor's inputs (keywords of `Executor.forward`), or None."""
+    action_targets: torch.Tensor | None
+    """int64 (M, T'): each step's action (stop at the last state), -100 beyond."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class DemoSet:
+    """N programs with D demonstrations each, in compact arrays (see the module docstring)."""
+
+    vocab: Vocabulary
+    max_len: int
+    """Longest program (tokens, `DEF` included) the set may hold: the decoder's limit."""
+    tokens: np.ndarray
+    """int64 (N, max_len + 1): ids, padded with `<pad>` (at least one per row)."""
+    lengths: np.ndarray
+    """int64 (N,): tokens per program."""
+    packed_masks: np.ndarray
+    """uint8 (N, max_len, ceil(V / 8)): bit-packed masks of the target positions 1..max_len."""
+    walls: np.ndarray
+    """bool (N, D, H, W): each demonstration's walls."""
+    first: np.ndarray
+    """int64 (N, D): index of each demonstration's start state in the state arrays."""
+    states: np.ndarray
+    """int64 (N, D): states per demonstration (actions + 1)."""
+    agent: np.ndarray
+    """int8 (S, 3): (row, col, direction) of every state."""
+    markers: np.ndarray
+    """int8 (S, H, W): marker counts of every state."""
+    actions: np.ndarray
+    """int8 (S,): the action taken from each state; stop (5) at a demonstration's last one."""
+
+    def __len__(self) -> int:
+        return int(self.tokens.shape[0])
+
+    @property
+    def demos_per_program(self) -> int:
+        return int(self.walls.shape[1])
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(H, W) of the demonstration states."""
+        return int(self.walls.shape[2]), int(self.walls.shape[3])
+
+    # -- construction -----------------------------------------------------------------------
+
+    @classmethod
+    def from_reference(
+        cls,
+        programs: Sequence[np.ndarray],
+        s_h: Sequence[np.ndarray],
+        a_h: Sequence[np.ndarray],
+        a_h_len: Sequence[np.ndarray],
+        *,
+        vocab: Vocabulary | str = "hprl",
+        max_len: int = 40,
+    ) -> DemoSet:
+        """Build from the reference layout, one entry per program.
+
+        `programs[i]` int (L,) token ids (no padding; `DEF` first); `s_h[i]` bool
+        (D, T, H, W, C) one-hot states; `a_h[i]` int (D, T - 1) world actions;
+        `a_h_len[i]` (D,) actions per demonstration. Raises KarelValueError on ids that are
+        not a valid program of at most `max_len` tokens or inconsistent demonstrations.
+        """
+        vocab = get_vocabulary(vocab)
+        if not len(programs) == len(s_h) == len(a_h) == len(a_h_len):
+            raise KarelValueError("programs, s_h, a_h and a_h_len need one entry per program")
+        if not programs:
+            raise KarelValueError("a DemoSet needs at least one program")
+        tokens = np.full((len(programs), max_len + 1), vocab.pad_id, dtype=ID_DTYPE)
+        walls, firsts, counts = [], [], []
+        agent_parts, marker_parts, action_parts = [], [], []
+        total = 0
+        entries = zip(programs, s_h, a_h, a_h_len, strict=True)
+        for i, (ids, states, actions, taken) in enumerate(entries):
+            ids = np.asarray(ids, dtype=ID_DTYPE)
+            if ids.ndim != 1 or ids.shape[0] > max_len:
+                raise KarelValueError(
+                    f"program {i} has {ids.shape[0]} tokens, more than max_len={max_len}"
+                )
+            tokens[i, : ids.shape[0]] = ids
+            states = np.asarray(states, dtype=bool)
+            taken = np.asarray(taken, dtype=np.int64)
+            if states.ndim != 5 or states.shape[0] != taken.shape[0]:
+                raise KarelValueError(
+                    f"program {i}: s_h must be (D, T, H, W, C) with one a_h_len per demo, got "
+                    f"{states.shape} and {taken.shape}"
+                )
+            n_states = taken + 1
+            if (n_states > states.shape[1]).any() or (taken < 0).any():
+                raise KarelValueError(f"program {i}: a_h_len exceeds the stored states")
+            demo = np.repeat(np.arange(states.shape[0]), n_states)
+            step = np.arange(demo.size) - np.repeat(np.cumsum(n_states) - n_states, n_states)
+            flat = states[demo, step]  # (K, H, W, C)
+            rows, cols, dirs = _agent_of(flat, i)
+            agent_parts.append(np.stack([rows, cols, dirs], axis=1).astype(np.int8))
+            marker_parts.append(
+                np.argmax(flat[..., COUNT_CHANNEL_OFFSET:], axis=-1).astype(np.int8)
+            )
+            acts = np.full(demo.size, STOP_ACTION, dtype=np.int8)
+            moving = step < np.repeat(taken, n_states)
+            acts[moving] = np.asarray(actions)[demo[moving], step[moving]]
+            action_parts.append(acts)
+            walls.append(states[:, 0, :, :, WALL_CHANNEL])
+            firsts.append(total + np.cumsum(n_states) - n_states)
+            counts.append(n_states)
+            total += demo.size
+        return cls.build(
+            vocab,
+            max_len,
+            tokens,
+            np.stack(walls),
+            np.stack(firsts),
+            np.stack(counts),
+            np.concatenate(agent_parts),
+            np.concatenate(marker_parts),
+            np.concatenate(action_parts),
+        )
+
+    @classmethod
+    def build(
+        cls,
+        vocab: Vocabulary | str,
+        max_len: int,
+        tokens: np.ndarray,
+        walls: np.ndarray,
+        first: np.ndarray,
+        states: np.ndarray,
+        agent: np.ndarray,
+        markers: np.ndarray,
+        actions: np.ndarray,
+    ) -> DemoSet:
+        """From the compact arrays themselves; computes the lengths and the packed masks.
+
+        The masks also validate every program (KarelValueError names a bad row).
+        """
+        vocab = get_vocabulary(vocab)
+        tokens = np.asarray(tokens, dtype=ID_DTYPE)
+        if tokens.ndim != 2 or tokens.shape[1] != max_len + 1:
+            raise KarelValueError(
+                f"tokens must be (N, max_len + 1) = (N, {max_len + 1}), got {tokens.shape}"
+            )
+        masks = sequence_masks(tokens, vocab, max_len)  # (N, max_len + 1, V)
+        lengths = (tokens != vocab.pad_id).sum(axis=1).astype(np.int64)
+        packed = np.packbits(masks[:, 1:], axis=-1)
+        return cls(
+            vocab, max_len, tokens, lengths, packed,
+            np.ascontiguousarray(walls, dtype=bool), np.asarray(first, dtype=np.int64),
+            np.asarray(states, dtype=np.int64), np.asarray(agent, dtype=np.int8),
+            np.asarray(markers, dtype=np.int8), np.asarray(actions, dtype=np.int8),
+        )  # fmt: skip
+
+    def take(self, rows: np.ndarray | Sequence[int]) -> DemoSet:
+        """A new set holding copies of the given programs (in that order)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        states = self.states[rows]
+        index, _, _ = _state_index(self.first[rows].ravel(), states.ravel())
+        first = (np.cumsum(states.ravel()) - states.ravel()).reshape(states.shape)
+        return DemoSet(
+            self.vocab, self.max_len, self.tokens[rows], self.lengths[rows],
+            self.packed_masks[rows], self.walls[rows], first, states, self.agent[index],
+            self.markers[index], self.actions[index],
+        )  # fmt: skip
+
+    # -- batches -----------------------------------------------------------------------------
+
+    def token_masks(self, rows: np.ndarray, steps: int) -> np.ndarray:
+        """bool (B, steps, V): the grammar masks of target positions 0..steps-1 of `rows`."""
+        packed = self.packed_masks[rows, :steps]
+        return np.unpackbits(packed, axis=-1, count=self.vocab.size).astype(bool)
+
+    def batch(self, rows: np.ndarray | Sequence[int], *, demos: bool = True) -> Batch:
+        """The tensors of a training step over programs `rows` (with their demonstrations)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        lengths = self.lengths[rows]
+        steps = int(lengths.max())
+        tokens = self.tokens[rows, : steps + 1]
+        targets = tokens[:, 1:].copy()
+        targets[np.arange(steps)[None, :] >= lengths[:, None]] = _IGNORE
+        batch_demos = action_targets = None
+        if demos:
+            batch_demos, action_targets = self._demo_tensors(rows)
+        return Batch(
+            tokens=torch.from_numpy(tokens),
+            lengths=torch.from_numpy(lengths),
+            token_masks=torch.from_numpy(self.token_masks(rows, steps)),
+            token_targets=torch.from_numpy(targets),
+            demos=batch_demos,
+            action_targets=action_targets,
+        )
+
+    def _demo_tensors(self, rows: np.ndarray) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+        per = self.demos_per_program
+        counts = self.states[rows].ravel()  # (M,)
+        index, demo, step = _state_index(self.first[rows].ravel(), counts)
+        width = int(counts.max())
+        walls = self.walls[rows].reshape(-1, *self.shape)[demo]
+        states = one_hot_states(walls, self.markers[index], self.agent[index].astype(np.intp))
+        taken = self.actions[index].astype(np.int64)
+        previous = np.full((counts.size, width), STOP_ACTION, dtype=np.int64)
+        later = step > 0
+        previous[demo[later], step[later]] = self.actions[index[later] - 1]
+        targets = np.full((counts.size, width), _IGNORE, dtype=np.int64)
+        targets[demo, step] = taken
+        tensors = {
+            "demo_program": torch.from_numpy(np.repeat(np.arange(rows.size), per)),
+            "states": torch.from_numpy(states),
+            "state_slot": torch.from_numpy(demo * width + step),
+            "previous": torch.from_numpy(previous),
+            "steps": torch.from_numpy(counts.astype(np.int64)),
+        }
+        return tensors, torch.from_numpy(targets)
+
+    # -- for execution reconstruction ---------------------------------------------------------
+
+    def start_states(self, row: int) -> WorldBatch:
+        """Program `row`'s demonstration start states as a batch for the interpreter."""
+        first = self.first[row]
+        markers = self.markers[first].astype(np.int16)
+        return WorldBatch(self.walls[row], markers, self.agent[first].astype(np.int64))
+
+    def demo_actions(self, row: int) -> list[np.ndarray]:
+        """Program `row`'s demonstrated action sequences (world action indices)."""
+        spans = zip(self.first[row].tolist(), self.states[row].tolist(), strict=True)
+        return [self.actions[start : start + count - 1] for start, count in spans]
+
+
+def _state_index(first: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, ...]:
+    """For demonstrations starting at `first` with `counts` states: every state's index in the
+    state arrays, its demonstration (0..M-1) and its step within it."""
+    demo = np.repeat(np.arange(counts.size), counts)
+    step = np.arange(demo.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    return first[demo] + step, demo, step
+
+
+def _agent_of(flat: np.ndarray, program: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(row, col, dir) of one-hot states (K, H, W, C) with exactly one agent channel set."""
+    agent = flat[..., :AGENT_CHANNELS]
+    per_state = agent.reshape(agent.shape[0], -1)
+    if not (per_state.sum(axis=1) == 1).all():
+        raise KarelValueError(
+            f"program {program}: a demonstration state does not hold exactly one agent"
+        )
+    cell = np.argmax(per_state, axis=1)
+    height, width = agent.shape[1], agent.shape[2]
+    rows, rest = np.divmod(cell, width * AGENT_CHANNELS)
+    cols, dirs = np.divmod(rest, AGENT_CHANNELS)
+    assert (rows < height).all()
+    return rows, cols, dirs
+
+
+def demo_semantics(dataset: ProgramDataset) -> Semantics:
+    """The rules the dataset's demonstrations were recorded under (SPEC §4: HPRL's generator
+    with errors on); execution reconstruction replays decoded programs under the same rules.
+
+    Ours: from the manifest's generation settings; the reference layouts: the defaults, which
+    are the reference generator's.
+    """
+    settings = (dataset.manifest or {}).get("settings")
+    if not settings:
+        return DatasetConfig().semantics()
+    fields = {k: v for k, v in settings.items() if k in DatasetConfig.__dataclass_fields__}
+    return DatasetConfig(**fields).semantics()
+
+
+def demo_set_from_dataset(
+    dataset: ProgramDataset,
+    indices: np.ndarray | Sequence[int],
+    *,
+    max_len: int = 40,
+    progress: bool = False,
+    desc: str = "reading",
+) -> DemoSet:
+    """The programs `indices` of an opened dataset, read once into a compact `DemoSet`."""
+    examples = []
+    for index in tqdm(np.asarray(indices).tolist(), desc=desc, unit="prog", disable=not progress):
+        examples.append(dataset.example(int(index)))
+    if not examples:
+        raise KarelError(f"{dataset.directory}: no programs to read ({desc})")
+    counts = {example.s_h.shape[0] for example in examples}
+    if len(counts) != 1:
+        raise KarelError(
+            f"{dataset.directory}: programs have {sorted(counts)} demonstrations; the VAE "
+            "batches need the same number for every program"
+        )
+    return DemoSet.from_reference(
+        [e.program for e in examples],
+        [e.s_h for e in examples],
+        [e.a_h for e in examples],
+        [e.a_h_len for e in examples],
+        vocab=dataset.vocab,
+        max_len=max_len,
+    )
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Splits:
+    """The training and validation programs of a dataset, and their demonstration rules."""
+
+    train: DemoSet
+    validation: DemoSet
+    semantics: Semantics
+    directory: str
+
+
+def load_splits(
+    directory: str,
+    *,
+    max_len: int = 40,
+    train_programs: int | None = None,
+    validation_programs: int | None = None,
+    progress: bool = False,
+) -> Splits:
+    """Read a dataset directory's splits into memory (the first N programs of each if given).
+
+    Programs of more than `max_len` tokens are left out (the reference loader's rule: HPRL
+    keeps programs of fewer than 40 tokens); a dataset whose programs are all longer, or a
+    vocabulary other than the model's, is the caller's to check.
+    """
+    dataset = open_dataset(directory, token_limit=max_len + 1)
+    train = dataset.split("train")
+    validation = dataset.split("validation")
+    if train_programs is not None:
+        train = train[:train_programs]
+    if validation_programs is not None:
+        validation = validation[:validation_programs]
+    if train.size == 0 or validation.size == 0:
+        raise KarelError(
+            f"{directory}: the training or validation split is empty ({train.size} / "
+            f"{validation.size} programs); generate more programs with `karel dataset`"
+        )
+    with dataset:
+        return Splits(
+            train=demo_set_from_dataset(
+                dataset, train, max_len=max_len, progress=progress, desc="train split"
+            ),
+            validation=demo_set_from_dataset(
+                dataset, validation, max_len=max_len, progress=progress, desc="validation split"
+            ),
+            semantics=demo_semantics(dataset),
+            directory=str(directory),
+        )
