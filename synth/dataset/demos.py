@@ -27,7 +27,13 @@ import numba
 import numpy as np
 
 from karel_lang.ast import Program
-from karel_lang.interpreter import Termination, WorldBatch, run_batch
+from karel_lang.interpreter import (
+    CompiledProgram,
+    Termination,
+    WorldBatch,
+    compile_program,
+    run_batch,
+)
 from karel_lang.world import COUNT_CHANNEL_OFFSET, HPRL_CHANNELS, WALL_CHANNEL
 from synth.dataset.config import DatasetConfig, UnchangedRule
 from synth.dataset.rules import Rejection
@@ -99,13 +105,15 @@ class DemoRecorder:
         need, tries = config.demos, config.max_tries
         min_actions, max_actions = config.min_states - 1, config.max_states - 1
         check_change = config.unchanged is UnchangedRule.DEMO
+        # Compiled once here: passing the AST would hash it for the compile cache on every run.
+        compiled = compile_program(program)
         chosen: list[np.ndarray] = []
         found = 0
         start = 0
         stages = (self.first_stage, tries) if self.first_stage < tries else (tries,)
         for stop in stages:
             batch = self.stream.batch(start, stop)
-            result = run_batch(program, batch, self.semantics)
+            result = run_batch(compiled, batch, self.semantics)
             self.runs += 1
             good = (
                 (result.reasons == _FINISHED)
@@ -128,10 +136,12 @@ class DemoRecorder:
         walls, markers, agent = self.stream.peek(used)
         selected = WorldBatch(walls[picked], markers[picked], agent[picked])
         self.stream.advance(used)
-        return self._trace(program, selected, used)
+        return self._trace(compiled, selected, used)
 
-    def _trace(self, program: Program, batch: WorldBatch, tries: int) -> Demonstrations | Rejection:
-        result = run_batch(program, batch, self.semantics, trace=True)
+    def _trace(
+        self, compiled: CompiledProgram, batch: WorldBatch, tries: int
+    ) -> Demonstrations | Rejection:
+        result = run_batch(compiled, batch, self.semantics, trace=True)
         self.runs += 1
         if (
             self.config.unchanged is UnchangedRule.PROGRAM

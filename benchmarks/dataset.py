@@ -1,0 +1,236 @@
+"""Program dataset generation: throughput, where the time goes, fidelity, and the statistics.
+
+Generates a dataset of N programs with W worker processes (`synth.dataset.generate_dataset`,
+the code behind `karel dataset`) and reports:
+
+- throughput: kept programs per second of wall time (process start-up and the final merge
+  included), next to the reference generator's ~3 programs/s per core (issue 6), and kept
+  programs per CPU-second of the workers (what one free core delivers: the wall rate on a
+  machine shared with other jobs is lower than workers x this);
+- the cost per kept program by phase (sampling + rules, demonstrations, HDF5 writing; summed
+  over workers), candidates sampled and start states tried per kept program, bytes per program;
+- fidelity: on K fresh programs, the batched compiled recorder against HPRL's executor
+  restated in Python (`synth.dataset.reference`, statement-counting budget included): the
+  share of programs whose outcome (kept with identical arrays, or dropped) is the same;
+- the dataset's statistics next to the paper's (share of programs containing IFELSE / IF /
+  WHILE / REPEAT, program and demonstration lengths);
+- optionally (`--shares-samples M`), how those shares grow with the number of distinct
+  programs: among the distinct programs that pass the rules before execution, after 10^3 ...
+  M samples, which explains most of the gap to the paper's 1M-program dataset.
+
+    .venv/bin/python benchmarks/dataset.py --n 20000 --workers 2 --json /tmp/dataset.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from karel_lang.printer import to_tokens
+from karel_lang.samplers import DatasetSampler
+from karel_lang.vocab import HPRL
+from karel_lang.world import World
+from synth.dataset import (
+    DatasetConfig,
+    Demonstrations,
+    DemoRecorder,
+    WorldStream,
+    generate_dataset,
+    random_start_states,
+    reference_record,
+)
+from synth.dataset.loader import open_dataset
+from synth.dataset.rules import (
+    cancel_contradictions,
+    has_contradiction,
+    has_forbidden_body,
+    has_repeat,
+)
+from synth.dataset.stats import CONSTRUCTS, PAPER_CONTAINS, dataset_stats, format_stats
+
+REFERENCE_RATE_PER_CORE = 3.0  # programs/s, the reference generator (issue 6)
+
+
+def _throughput(n: int, workers: int, seed: int, chunk_size: int, out: Path) -> dict[str, Any]:
+    config = DatasetConfig(n=n, seed=seed, chunk_size=chunk_size)
+    started = time.perf_counter()
+    result = generate_dataset(config, out, workers=workers, progress=False)
+    wall = time.perf_counter() - started
+    made = [c for c in result.chunks if c.seconds]
+    kept = sum(c.programs for c in made)
+    phases = {
+        phase: 1e6 * sum(c.seconds[phase] for c in made) / max(kept, 1)
+        for phase in ("sample", "demos", "write")
+    }
+    cpu = sum(c.seconds["cpu"] for c in made)
+    size = sum(p.stat().st_size for p in out.glob("data_*.hdf5"))
+    return {
+        "programs": result.programs,
+        "workers": workers,
+        "chunk_size": chunk_size,
+        "wall_seconds": wall,
+        "programs_per_second": result.programs / wall,
+        "reference_programs_per_second": REFERENCE_RATE_PER_CORE * workers,
+        # Kept programs per CPU-second of the workers: what each free core delivers.
+        "programs_per_cpu_second": kept / cpu if cpu > 0 else 0.0,
+        "kept_in_chunks": kept,
+        "us_per_kept_program": phases,
+        "candidates_per_kept": sum(c.candidates for c in made) / max(kept, 1),
+        "tries_per_kept": sum(c.tries for c in made) / max(kept, 1),
+        "runs_per_kept": sum(c.runs for c in made) / max(kept, 1),
+        "bytes_per_program": size / max(result.programs, 1),
+    }
+
+
+def _fidelity(programs: int, seed: int) -> dict[str, Any]:
+    """Compiled recorder vs the HPRL-executor restatement on the same start states."""
+    config = DatasetConfig()
+    sampler = DatasetSampler("hprl", seed=seed)
+    rng = np.random.default_rng(seed + 1)
+    same = kept = compared = 0
+    for _ in range(programs):
+        program = sampler.program()
+        if len(to_tokens(program)) >= config.token_limit:
+            continue
+        walls, markers, agent = random_start_states(rng, config.max_tries)
+        worlds = [World(walls[i], markers[i], *map(int, agent[i])) for i in range(len(agent))]
+        ours = DemoRecorder(config, WorldStream.replay(walls, markers, agent)).record(program)
+        theirs = reference_record(program, worlds, config)
+        compared += 1
+        if isinstance(ours, Demonstrations) and isinstance(theirs, Demonstrations):
+            kept += 1
+            same += ours.tries == theirs.tries and all(
+                np.array_equal(getattr(ours, f), getattr(theirs, f))
+                for f in ("s_h", "a_h", "s_h_len", "a_h_len")
+            )
+        else:
+            same += ours == theirs
+    return {"programs": compared, "kept": kept, "same_outcome": same / max(compared, 1)}
+
+
+def _share_curve(samples: int, seed: int) -> list[dict[str, Any]]:
+    """Construct shares among distinct programs passing the rules (no execution)."""
+    config = DatasetConfig()
+    sampler = DatasetSampler("hprl", seed=seed)
+    token_id = HPRL.token_to_id
+    distinct: dict[str, frozenset[str]] = {}
+    marks, mark = [], 1000
+    while mark <= samples:
+        marks.append(mark)
+        mark *= 10
+    if not marks or marks[-1] != samples:
+        marks.append(samples)
+    rows = []
+    for drawn in range(1, samples + 1):
+        program = sampler.program()
+        tokens = to_tokens(program)
+        if has_contradiction(tokens):
+            tokens = to_tokens(cancel_contradictions(program))
+        ids = bytes(token_id[t] for t in tokens)
+        if not (
+            has_repeat(ids, config.max_repeat)
+            or len(tokens) >= config.token_limit
+            or has_forbidden_body(tokens)
+        ):
+            distinct.setdefault(" ".join(tokens), frozenset(tokens))
+        if drawn in marks:
+            total = max(len(distinct), 1)
+            rows.append(
+                {
+                    "sampled": drawn,
+                    "distinct": len(distinct),
+                    "contains": {
+                        name: sum(name in t for t in distinct.values()) / total
+                        for name in CONSTRUCTS
+                    },
+                }
+            )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--n", type=int, default=20000, help="programs to generate")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--chunk-size", type=int, default=5000)
+    parser.add_argument("--out", help="dataset directory (default: a temporary one, removed)")
+    parser.add_argument(
+        "--oracle-programs", type=int, default=300,
+        help="programs compared with the HPRL-executor restatement",
+    )  # fmt: skip
+    parser.add_argument(
+        "--shares-samples", type=int, default=0,
+        help="also sample this many programs for the share curve (0: skip)",
+    )  # fmt: skip
+    parser.add_argument("--json", help="write the results here")
+    args = parser.parse_args(argv)
+
+    temporary = args.out is None
+    out = Path(tempfile.mkdtemp(prefix="karel-dataset-")) if temporary else Path(args.out)
+    try:
+        speed = _throughput(args.n, args.workers, args.seed, args.chunk_size, out)
+        with open_dataset(out) as dataset:
+            stats = dataset_stats(dataset)
+    finally:
+        if temporary:
+            shutil.rmtree(out, ignore_errors=True)
+    fidelity = _fidelity(args.oracle_programs, args.seed + 100) if args.oracle_programs else None
+    curve = _share_curve(args.shares_samples, args.seed + 200) if args.shares_samples else []
+
+    phases = speed["us_per_kept_program"]
+    print(f"{'dataset generation':<40}{'ours':>14}{'reference':>14}")
+    print(
+        f"{'kept programs/s (' + str(args.workers) + ' workers, wall)':<40}"
+        f"{speed['programs_per_second']:>14.0f}{speed['reference_programs_per_second']:>14.0f}"
+    )
+    print(f"{'wall seconds for ' + str(speed['programs']) + ' programs':<40}"
+          f"{speed['wall_seconds']:>14.1f}")  # fmt: skip
+    print(
+        f"{'kept programs per CPU-second (1 core)':<40}{speed['programs_per_cpu_second']:>14.0f}"
+        f"{REFERENCE_RATE_PER_CORE:>14.0f}"
+    )
+    for phase, label in (("sample", "sampling + rules"), ("demos", "demonstrations"),
+                         ("write", "HDF5 writing")):  # fmt: skip
+        print(f"{'  µs/kept program, ' + label:<40}{phases[phase]:>14.0f}")
+    print(f"{'  candidates sampled per kept program':<40}{speed['candidates_per_kept']:>14.2f}")
+    print(f"{'  start states tried per kept program':<40}{speed['tries_per_kept']:>14.1f}")
+    print(f"{'  run_batch calls per kept program':<40}{speed['runs_per_kept']:>14.2f}")
+    print(f"{'  bytes per program (uncompressed)':<40}{speed['bytes_per_program']:>14.0f}")
+    if fidelity:
+        print(
+            f"{'same outcome as the HPRL executor':<40}{100 * fidelity['same_outcome']:>13.2f}%"
+            f"   ({fidelity['programs']} programs, {fidelity['kept']} kept)"
+        )
+    print()
+    sys.stdout.write(format_stats(stats))
+    if curve:
+        print("\nshares among distinct programs passing the rules (before execution)")
+        print(f"{'sampled':>10}{'distinct':>10}" + "".join(f"{c:>9}" for c in CONSTRUCTS))
+        for row in curve:
+            shares = "".join(f"{100 * row['contains'][c]:>8.1f}%" for c in CONSTRUCTS)
+            print(f"{row['sampled']:>10}{row['distinct']:>10}{shares}")
+        paper = "".join(f"{100 * PAPER_CONTAINS[c]:>8.0f}%" for c in CONSTRUCTS)
+        print(f"{'paper (1M)':>20}{paper}")
+    if args.json:
+        Path(args.json).write_text(
+            json.dumps(
+                {"throughput": speed, "fidelity": fidelity, "stats": stats.to_json(),
+                 "share_curve": curve},
+                indent=2,
+            ) + "\n",
+            encoding="utf-8",
+        )  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
