@@ -161,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n", type=int, default=20000, help="programs to generate")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--chunk-size", type=int, default=5000)
+    parser.add_argument("--chunk-size", type=int, default=DatasetConfig().chunk_size)
     parser.add_argument("--out", help="dataset directory (default: a temporary one, removed)")
     parser.add_argument(
         "--oracle-programs", type=int, default=300,

@@ -17,7 +17,8 @@ from synth.dataset.generate import (
     generate_chunk,
     generate_dataset,
 )
-from synth.dataset.reference import reference_record, reference_run
+from synth.dataset.loader import NOOP_ACTION, Batch, Example, ProgramDataset, open_dataset
+from synth.dataset.reference import ReferenceRun, reference_record, reference_run
 from synth.dataset.rules import (
     Rejection,
     cancel_contradictions,
@@ -25,23 +26,34 @@ from synth.dataset.rules import (
     has_repeat,
     longest_repeat,
 )
+from synth.dataset.stats import PAPER_CONTAINS, DatasetStats, dataset_stats, format_stats
 from synth.dataset.worlds import WorldStream, random_start_states
 
 __all__ = [
+    "NOOP_ACTION",
+    "PAPER_CONTAINS",
+    "Batch",
     "ChunkSummary",
     "DatasetConfig",
+    "DatasetStats",
     "DemoRecorder",
     "Demonstrations",
+    "Example",
     "GenerationResult",
+    "ProgramDataset",
+    "ReferenceRun",
     "Rejection",
     "UnchangedRule",
     "WorldStream",
     "cancel_contradictions",
+    "dataset_stats",
+    "format_stats",
     "generate_chunk",
     "generate_dataset",
     "has_forbidden_body",
     "has_repeat",
     "longest_repeat",
+    "open_dataset",
     "random_start_states",
     "reference_record",
     "reference_run",

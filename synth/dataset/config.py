@@ -44,9 +44,15 @@ class DatasetConfig:
     n: int = option(1000, "programs to keep")
     seed: int = option(0, "random seed: the dataset is a function of the seed and the settings")
     chunk_size: int = option(
-        5000,
+        2000,
         "programs per chunk file (each chunk is generated from its own seed, so the dataset "
         "depends on this setting)",
+    )
+    lag: int = option(
+        4,
+        "chunk k skips the programs that chunks 0..k-lag hold (so it starts once those are "
+        "finished; up to lag chunks run in parallel); the rest of the duplicates are dropped "
+        "when the chunks are merged",
     )
     max_depth: int = option(6, "sampler: a statement deeper than this becomes an action")
     max_nesting: int = option(4, "sampler: a statement nested deeper than this becomes an action")
@@ -94,6 +100,7 @@ class DatasetConfig:
         _check_int("n", self.n, 1)
         _check_int("seed", self.seed, 0)
         _check_int("chunk_size", self.chunk_size, 1)
+        _check_int("lag", self.lag, 1)
         _check_int("max_depth", self.max_depth, 0)
         _check_int("max_nesting", self.max_nesting, 0)
         # `DEF run m( action m)` has 5 tokens: a smaller limit keeps nothing.

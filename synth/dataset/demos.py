@@ -14,6 +14,10 @@ chosen states (the first `demos` successes, in order) are then run again with tr
 stream of states advances by exactly as many states as the reference would have tried, so the
 staging changes the speed, never the dataset.
 
+The budget counts actions + conditions (the interpreter's rule) where the reference counts
+executed statements; a kept demonstration has at most 49 actions, and on random programs the
+two decide every try alike (`reference.py` restates the reference; the tests compare them).
+
 A demonstration is stored in HPRL's layout: `s_h` the one-hot H×W×8 states (the start state,
 then the state after each action), `a_h` the world action indices (0 move, 1 turnLeft,
 2 turnRight, 3 pickMarker, 4 putMarker), zero-padded to the program's longest demonstration.

@@ -2,19 +2,21 @@
 
 The dataset is defined chunk by chunk. Chunk k draws its programs and start states from its own
 seed, `SeedSequence(seed, spawn_key=(0, k))`, and keeps `chunk_size` programs that pass the
-rules (`rules.py`) and get their demonstrations (`demos.py`), none twice. Concatenating the
-chunks in index order and dropping every program already kept by an earlier chunk gives the
+rules (`rules.py`) and get their demonstrations (`demos.py`), none twice and none that chunks
+0..k-lag already hold (those are skipped before execution, like the reference skips programs
+it has kept). Concatenating the chunks in index order and dropping every program an earlier
+chunk already kept (only chunks k-lag+1..k-1 can still overlap with chunk k) gives the
 dataset; its first `n` programs are kept. That is the reference generator's process (the first
 `n` distinct programs of one stream of candidates, each kept if its demonstrations succeed),
-cut into independent pieces: since every chunk's candidates are fresh draws, the concatenation
-is one such stream.
+cut into pieces: since every chunk's candidates are fresh draws, the concatenation is one such
+stream.
 
-So a chunk's content depends only on (seed, k, settings), never on which worker made it or
-when, and the generator can be interrupted and rerun at any point: finished chunks (renamed into
-place only when complete) are kept, half-written ones are discarded, and the missing ones are
-generated again. Chunks are made in index order until the finished prefix holds `n` distinct
-programs; the merge then writes the id lists, `programs.txt`, `split.json` and finally
-`manifest.json`.
+So a chunk's content depends only on (seed, k, settings) and the programs of chunks 0..k-lag,
+never on which worker made it or when, and the generator can be interrupted and rerun at any
+point: finished chunks (renamed into place only when complete) are kept, half-written ones are
+discarded, and the missing ones are generated again. Chunks are made in index order (chunk k
+once chunks 0..k-lag are finished) until the finished prefix holds `n` distinct programs; the
+merge then writes the id lists, `programs.txt`, `split.json` and finally `manifest.json`.
 """
 
 from __future__ import annotations
@@ -164,13 +166,21 @@ def _data_info(config: DatasetConfig, writer: ChunkWriter) -> dict[str, Any]:
     }
 
 
-def generate_chunk(config: DatasetConfig, index: int, directory: str | Path) -> ChunkSummary:
+def generate_chunk(
+    config: DatasetConfig,
+    index: int,
+    directory: str | Path,
+    known: set[str] | frozenset[str] | None = None,
+) -> ChunkSummary:
     """Generate chunk `index` of the dataset `config` describes into `directory`.
 
-    The file appears (atomically) only once the chunk is complete. Programs are numbered
-    `index * chunk_size + i` in their group names, unique over the dataset.
+    `known` must be the programs of chunks 0..index-lag (read from their files when None; they
+    must be finished). The file appears (atomically) only once the chunk is complete. Programs
+    are numbered `index * chunk_size + i` in their group names, unique over the dataset.
     """
     directory = Path(directory)
+    if known is None:
+        known = _known_programs(config, index, directory)
     program_seed, world_seed = _chunk_seeds(config, index)
     sampler = DatasetSampler(
         "hprl", seed=program_seed, max_depth=config.max_depth, max_nesting=config.max_nesting
@@ -209,7 +219,7 @@ def generate_chunk(config: DatasetConfig, index: int, directory: str | Path) -> 
             elif has_forbidden_body(tokens):
                 reason = Rejection.FORBIDDEN
             text = " ".join(tokens)
-            if reason is None and text in kept:
+            if reason is None and (text in kept or text in known):
                 reason = Rejection.DUPLICATE
             sampled = clock()
             seconds["sample"] += sampled - started
@@ -250,6 +260,29 @@ def generate_chunk(config: DatasetConfig, index: int, directory: str | Path) -> 
         writer.abort()
         raise
     return summary
+
+
+# Per process: chunk file -> its programs, so a worker reads each earlier chunk once.
+_TEXTS: dict[tuple[str, int], list[str]] = {}
+
+
+def _known_programs(config: DatasetConfig, index: int, directory: Path) -> set[str]:
+    """The programs of chunks 0..index-lag, from their files."""
+    known: set[str] = set()
+    for earlier in range(index - config.lag + 1):
+        key = (str(directory.resolve()), earlier)
+        texts = _TEXTS.get(key)
+        if texts is None:
+            path = directory / chunk_name(earlier)
+            if not path.exists():
+                raise KarelError(
+                    f"chunk {index} needs chunk {earlier} ({path.name}) to be finished first "
+                    f"(lag={config.lag}); generate the chunks in order"
+                )
+            texts = read_chunk_index(path, earlier).texts
+            _TEXTS[key] = texts
+        known.update(texts)
+    return known
 
 
 def split(config: DatasetConfig, programs: int) -> dict[str, list[int]]:
@@ -325,6 +358,14 @@ def _finished_chunks(directory: Path, config: DatasetConfig) -> dict[int, ChunkI
     return found
 
 
+def _union(chunks: dict[int, ChunkIndex], stop: int) -> set[str]:
+    """The programs of chunks 0..stop-1."""
+    known: set[str] = set()
+    for index in range(max(stop, 0)):
+        known.update(chunks[index].texts)
+    return known
+
+
 class _Prefix:
     """The distinct programs of the finished chunks 0, 1, ... (grown as chunks arrive)."""
 
@@ -386,7 +427,8 @@ def generate_dataset(
             while prefix.have < config.n:
                 index = prefix.next
                 generated.append(index)
-                timed[index] = generate_chunk(config, index, directory)
+                known = _union(chunks, index - config.lag + 1)
+                timed[index] = generate_chunk(config, index, directory, known)
                 chunks[index] = read_chunk_index(directory / chunk_name(index), index)
                 had = prefix.have
                 prefix.grow(chunks)
@@ -405,6 +447,8 @@ def generate_dataset(
                             break
                         while candidate in chunks or candidate in running.values():
                             candidate += 1
+                        if not all(i in chunks for i in range(candidate - config.lag + 1)):
+                            break  # it needs chunks still running: wait for them
                         future = pool.submit(generate_chunk, config, candidate, directory)
                         running[future] = candidate
                     done, _ = concurrent.futures.wait(

@@ -2,12 +2,12 @@
 
 Each state has the distribution of HPRL's `KarelStateGenerator.generate_single_state` (and of
 `karel_lang.world.random_world`, which follows it call for call): every cell is a wall with
-probability `wall_prob`, then the border is walled; the agent stands on a free cell chosen
-uniformly (the reference's rejection sampling over the whole grid) facing a uniform direction;
-every free cell holds one marker with probability `marker_prob` (the agent's cell included).
+probability `wall_prob`, then the border is walled; the agent's cell is drawn uniformly over
+the grid, again while it is a wall, then its direction uniformly; every free cell holds one
+marker with probability `marker_prob` (the agent's cell included).
 
 `random_world` costs ~20 µs a state in Python; a program may try 100 states and a dataset needs
-tens of millions, so `WorldStream` draws thousands at once (~0.2 µs a state) and hands them out
+tens of millions, so `WorldStream` draws thousands at once (~1 µs a state) and hands them out
 in order. The draws differ from `random_world`'s, the distribution does not (the tests compare
 the two); reproducing the reference's own random stream is impossible anyway, since its
 program sampler draws from another stream in another way.

@@ -15,7 +15,7 @@ from karel_lang.errors import KarelError
 from karel_lang.printer import to_tokens
 from karel_lang.vocab import HPRL, decode
 from karel_lang.world import World
-from synth.dataset import DatasetConfig, generate_dataset
+from synth.dataset import DatasetConfig, generate_chunk, generate_dataset
 from synth.dataset import demos as demos_module
 from synth.dataset.layout import MANIFEST_FILE, PROGRAMS_FILE, SPLIT_FILE, chunk_name
 from synth.dataset.reference import reference_run
@@ -176,3 +176,22 @@ def test_config_validation() -> None:
         DatasetConfig(wall_prob=1.5)
     with pytest.raises(KarelError, match="gzip level"):
         DatasetConfig(compression=12)
+
+
+def test_lag_skips_programs_of_earlier_chunks(tmp_path: Path) -> None:
+    config = DatasetConfig(n=70, seed=1, chunk_size=20, lag=1)
+    sequential = tmp_path / "sequential"
+    generate_dataset(config, sequential, progress=False)
+    manifest = json.loads((sequential / MANIFEST_FILE).read_text())
+    assert manifest["counts"]["duplicates_across_chunks"] == 0  # all skipped before execution
+    loose = tmp_path / "loose"
+    generate_dataset(config.replace(lag=4), loose, progress=False)
+    assert json.loads((loose / MANIFEST_FILE).read_text())["counts"]["duplicates_across_chunks"]
+    # chunk k waits for chunks 0..k-lag; the workers still cannot change the dataset
+    lag2 = config.replace(lag=2)
+    one, two = tmp_path / "one", tmp_path / "two"
+    generate_dataset(lag2, one, progress=False)
+    generate_dataset(lag2, two, workers=2, progress=False)
+    assert _files(one) == _files(two)
+    with pytest.raises(KarelError, match="needs chunk 0"):
+        generate_chunk(lag2, 3, tmp_path / "sequential-missing")
