@@ -65,8 +65,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="dataset directory")
     parser.add_argument(
         "--workers", type=_positive, default=1, metavar="W",
-        help="processes generating chunks in parallel (default 1); the dataset does not "
-        "depend on it",
+        help="processes generating chunks in parallel (default 1; at most --lag are busy at "
+        "once); the dataset does not depend on it",
     )  # fmt: skip
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_config_arguments(parser, DatasetConfig)

@@ -20,9 +20,12 @@ program, named `no_{i}_prog_len_{L}_max_s_h_len_{T}`, holding
 - `a_h_len`  int16 (D,)             actions per demonstration
 
 and a `data_info` group with the reference's summary fields. Our own `karel_prl` group adds an
-index of the chunk (every program's group name, text, tokens and demonstration lengths, the
-generation settings and counters), so resuming, merging and statistics never open the
-per-program groups.
+index of the chunk: every program's group name, text, tokens and demonstration lengths, the
+generation settings and counters (so resuming, merging and statistics never open the
+per-program groups), and a compact copy of what a training loop reads, the demonstrations'
+start states (`start_states` uint8 (N, D, H*W*C/8), `np.packbits` of each H×W×C state) and
+actions (`a_h` int8 (N, D, A), zero-padded): about 1 KB a program, so `ProgramDataset`
+batches from memory without opening the groups.
 
 Groups and datasets are created through h5py's low-level API (about 4x faster per program than
 `group[name] = array`) with modification times switched off, so a chunk's bytes depend only on
@@ -112,6 +115,9 @@ class ChunkWriter:
         self.texts: list[str] = []
         self.tokens: list[np.ndarray] = []
         self.lengths: list[np.ndarray] = []
+        self.starts: list[np.ndarray] = []
+        self.actions: list[np.ndarray] = []
+        self.state_shape: tuple[int, ...] = ()
 
     def __len__(self) -> int:
         return len(self.names)
@@ -141,6 +147,10 @@ class ChunkWriter:
         self.texts.append(text)
         self.tokens.append(tokens)
         self.lengths.append(demos.s_h_len)
+        count = demos.s_h.shape[0]
+        self.starts.append(np.packbits(demos.s_h[:, 0].reshape(count, -1), axis=-1))
+        self.state_shape = demos.s_h.shape[2:]
+        self.actions.append(demos.a_h)
         return name
 
     def commit(self, info: dict[str, Any], attributes: dict[str, Any]) -> None:
@@ -170,6 +180,15 @@ class ChunkWriter:
             track_times=False,
         )
         index.create_dataset("s_h_len", data=lengths, track_times=False)
+        # What a training loop reads: start states (bit-packed) and the actions, per program.
+        steps = max((a.shape[1] for a in self.actions), default=0)
+        actions = np.zeros((len(self.actions), demos, steps), dtype=np.int8)
+        for row, a_h in enumerate(self.actions):
+            actions[row, :, : a_h.shape[1]] = a_h
+        starts = np.stack(self.starts) if self.starts else np.zeros((0, demos, 0), dtype=np.uint8)
+        packed = index.create_dataset("start_states", data=starts, track_times=False)
+        packed.attrs["state_shape"] = np.array(self.state_shape, dtype=np.int64)
+        index.create_dataset("a_h", data=actions, track_times=False)
         for key, value in attributes.items():
             index.attrs[key] = json.dumps(value, sort_keys=True)
         f.close()

@@ -17,8 +17,11 @@ the reference counts tokens without <pad>), else from the state channels (8 / 16
 Training loops batch with `ProgramDataset.batch` / `batches`: token ids padded with <pad>, the
 demonstrations' start states, actions padded with the no-op action 5 (as the reference loaders
 do, which also turn an empty demonstration into one no-op), optionally the full state
-sequences. Arrays are numpy (`torch.from_numpy` takes them as they are). HDF5 files are opened
-lazily and once per process, so a dataset object can be handed to forked data-loader workers.
+sequences. For our layout, batches without the full state sequences come from the chunks'
+compact index (start states and actions, ~1 KB a program, loaded once per chunk): ~10^5
+programs/s instead of ~10^3 through the per-program groups. Arrays are numpy (`torch.from_numpy`
+takes them as they are). HDF5 files are opened lazily and once per process, so a dataset
+object can be handed to forked data-loader workers.
 """
 
 from __future__ import annotations
@@ -98,10 +101,21 @@ class Batch(NamedTuple):
 
 @dataclass(frozen=True, slots=True)
 class _Source:
-    """Where program i lives: file number and group name."""
+    """Where program i lives: file number, group name, row in our chunk index (-1: none)."""
 
     file: int
     group: str
+    row: int = -1
+
+
+@dataclass(frozen=True, slots=True)
+class _Compact:
+    """One chunk's training arrays from its index (our layout)."""
+
+    starts: np.ndarray  # uint8 (N, D, bytes): packed start states
+    actions: np.ndarray  # int8 (N, D, A)
+    lengths: np.ndarray  # int64 (N, D): states per demonstration
+    shape: tuple[int, ...]  # (H, W, C)
 
 
 class ProgramDataset:
@@ -131,6 +145,7 @@ class ProgramDataset:
         self._tokens = tokens
         self._splits = splits
         self._handles: dict[int, h5py.File] = {}
+        self._compact: dict[int, _Compact] = {}
         self._pid = os.getpid()
 
     # -- basics --------------------------------------------------------------------------------
@@ -256,7 +271,8 @@ class ProgramDataset:
         """The examples `indices` as one padded batch.
 
         `length` pads the tokens to that many columns (default: the longest program here);
-        `states` also returns every state of every demonstration.
+        `states` also returns every state of every demonstration (read from the groups; without
+        it, our layout is served from the chunks' compact index, in memory after first use).
         """
         picked = [self._check(int(i)) for i in np.asarray(indices).reshape(-1)]
         if not picked:
@@ -272,6 +288,30 @@ class ProgramDataset:
         tokens = np.full((len(picked), width), self.vocab.pad_id, dtype=np.int64)
         for row, program in enumerate(programs):
             tokens[row, : program.shape[0]] = program
+        if states or self.layout != FORMAT_LAYOUT:
+            start, actions, action_lengths, every = self._from_groups(picked, states)
+        else:
+            start, actions, action_lengths = self._from_index(picked)
+            every = None
+        # The reference loaders' rule for an empty demonstration: one no-op action.
+        empty = action_lengths == 0
+        if empty.any():
+            action_lengths[empty] = 1
+            if every is not None:
+                every[:, :, 1][empty] = every[:, :, 0][empty]
+        return Batch(
+            indices=np.array(picked, dtype=np.int64),
+            tokens=tokens,
+            token_lengths=np.array([p.shape[0] for p in programs], dtype=np.int64),
+            start_states=start,
+            actions=actions,
+            action_lengths=action_lengths,
+            states=every,
+        )
+
+    def _from_groups(
+        self, picked: list[int], states: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         groups = [self._group(i) for i in picked]
         demos = [(g["s_h"], g["a_h"][()], g["a_h_len"][()].astype(np.int64)) for g in groups]
         count = max(s.shape[0] for s, _, _ in demos)
@@ -292,20 +332,49 @@ class ProgramDataset:
             for demo in range(d):
                 n = int(a_len[demo])
                 actions[row, demo, :n] = a_h[demo, :n]
-                if n == 0:  # the reference loaders' rule for an empty demonstration
-                    n = 1
-                    if every is not None:
-                        every[row, demo, 1] = every[row, demo, 0]
                 action_lengths[row, demo] = n
-        return Batch(
-            indices=np.array(picked, dtype=np.int64),
-            tokens=tokens,
-            token_lengths=np.array([p.shape[0] for p in programs], dtype=np.int64),
-            start_states=start,
-            actions=actions,
-            action_lengths=action_lengths,
-            states=every,
-        )
+        return start, actions, action_lengths, every
+
+    def _compact_of(self, file: int) -> _Compact:
+        found = self._compact.get(file)
+        if found is None:
+            with h5py.File(self._files[file], "r") as f:
+                index = f[INDEX_GROUP]
+                packed = index["start_states"]
+                found = _Compact(
+                    starts=packed[()],
+                    actions=index["a_h"][()],
+                    lengths=index["s_h_len"][()].astype(np.int64),
+                    shape=tuple(int(v) for v in packed.attrs["state_shape"]),
+                )
+            self._compact[file] = found
+        return found
+
+    def _from_index(self, picked: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Start states and actions from the chunks' compact index (our layout)."""
+        parts = []
+        for i in picked:
+            source = self._sources[i]
+            parts.append((self._compact_of(source.file), source.row))
+        shape = parts[0][0].shape
+        count = max(c.lengths.shape[1] for c, _ in parts)
+        lengths = np.zeros((len(picked), count), dtype=np.int64)
+        for row, (compact, at) in enumerate(parts):
+            lengths[row, : compact.lengths.shape[1]] = compact.lengths[at]
+        action_lengths = np.maximum(lengths - 1, 0)
+        steps = max(1, int(action_lengths.max()))
+        cells = int(np.prod(shape))
+        start = np.zeros((len(picked), count, *shape), dtype=bool)
+        actions = np.full((len(picked), count, steps), NOOP_ACTION, dtype=np.int64)
+        for row, (compact, at) in enumerate(parts):
+            d = compact.lengths.shape[1]
+            bits = np.unpackbits(compact.starts[at], axis=-1, count=cells).astype(bool)
+            start[row, :d] = bits.reshape(d, *shape)
+            width = min(steps, compact.actions.shape[2])
+            actions[row, :d, :width] = compact.actions[at, :, :width]
+        beyond = np.arange(steps) >= action_lengths[:, :, None]
+        actions[beyond] = NOOP_ACTION
+        return start, actions, action_lengths
 
     def batches(
         self,
@@ -385,16 +454,20 @@ def _open_ours(path: Path, vocab: str | Vocabulary | None) -> ProgramDataset:
         files.append(path / chunk["file"])
         with h5py.File(path / chunk["file"], "r") as f:
             index = f[INDEX_GROUP]
-            rows = dict(
-                zip(
-                    index["groups"].asstr()[()],
-                    zip(index["tokens"][()], index["token_lengths"][()], strict=True),
-                    strict=True,
+            rows = {
+                name: (row, ids, size)
+                for row, (name, ids, size) in enumerate(
+                    zip(
+                        index["groups"].asstr()[()],
+                        index["tokens"][()],
+                        index["token_lengths"][()],
+                        strict=True,
+                    )
                 )
-            )
+            }
         for name, text in _id_lines(path / chunk["ids"]):
-            ids, size = rows[name]
-            sources.append(_Source(number, name))
+            row, ids, size = rows[name]
+            sources.append(_Source(number, name, row))
             texts.append(text)
             tokens.append(ids[:size].astype(np.int8))
     listed = (path / PROGRAMS_FILE).read_text(encoding="utf-8").splitlines()

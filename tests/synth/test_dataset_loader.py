@@ -75,6 +75,10 @@ def test_batches(ours: Path) -> None:
             assert np.array_equal(batch.states[row, d, : n + 1], example.s_h[d, : n + 1])
             assert not batch.states[row, d, n + 1 :].any()
     assert batch.states.shape[2] == batch.actions.shape[2] + 1
+    # without states, our layout is served from the chunks' compact index: the same arrays
+    compact = dataset.batch([3, 0, 7], length=41)
+    for field in ("tokens", "token_lengths", "start_states", "actions", "action_lengths"):
+        assert np.array_equal(getattr(compact, field), getattr(batch, field)), field
     seen = [i for b in dataset.batches("train", 7, seed=1) for i in b.indices.tolist()]
     assert sorted(seen) == dataset.split("train").tolist()
     assert [len(b.indices) for b in dataset.batches("train", 7, drop_last=True)] == [7, 7, 7]
