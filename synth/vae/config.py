@@ -92,7 +92,12 @@ class TrainConfig:
     lr_step: int = option(10, "StepLR period in epochs (HPRL: 10)")
     lr_gamma: float = option(0.95, "StepLR factor (HPRL: 0.95)")
     seed: int = option(0, "seed of the initial weights, the batch order and eps")
-    threads: int = option(2, "torch CPU threads (0: torch's default)")
+    threads: int = option(
+        1,
+        "torch CPU threads (0: torch's default); on a busy machine 1 is fastest (2 threads on "
+        "this shared 2-core machine were 5x slower than 1)",
+    )
+    device: str = option("cpu", "torch device to train on, e.g. cpu or cuda")
     train_programs: int | None = option(None, "train on the first N training programs only")
     validation_programs: int | None = option(
         None, "measure on the first N validation programs only"
@@ -115,6 +120,8 @@ class TrainConfig:
                 raise KarelValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if self.threads < 0:
             raise KarelValueError(f"threads must be >= 0, got {self.threads}")
+        if not isinstance(self.device, str) or not self.device:
+            raise KarelValueError(f"device must be a torch device name, got {self.device!r}")
 
     @property
     def uses_executor(self) -> bool:

@@ -88,6 +88,27 @@ class Batch:
     action_targets: torch.Tensor | None
     """int64 (M, T'): each step's action (stop at the last state), -100 beyond."""
 
+    def to(self, device: torch.device | str) -> Batch:
+        """The same batch with every tensor on `device` (itself when already there)."""
+        if torch.device(device) == self.tokens.device:
+            return self
+
+        def move(tensor: torch.Tensor) -> torch.Tensor:
+            return tensor.to(device, non_blocking=True)
+
+        return Batch(
+            tokens=move(self.tokens),
+            lengths=self.lengths,  # packing reads lengths on the CPU
+            token_masks=move(self.token_masks),
+            token_targets=move(self.token_targets),
+            demos=None
+            if self.demos is None
+            else {
+                key: value if key == "steps" else move(value) for key, value in self.demos.items()
+            },
+            action_targets=None if self.action_targets is None else move(self.action_targets),
+        )
+
 
 @dataclass(frozen=True, slots=True, eq=False)
 class DemoSet:
@@ -235,6 +256,28 @@ class DemoSet:
             np.asarray(markers, dtype=np.int8), np.asarray(actions, dtype=np.int8),
         )  # fmt: skip
 
+    @classmethod
+    def concatenate(cls, parts: Sequence[DemoSet]) -> DemoSet:
+        """One set holding the programs of `parts` in order (same vocabulary and max_len)."""
+        if not parts:
+            raise KarelValueError("concatenate needs at least one DemoSet")
+        head = parts[0]
+        if any(p.vocab != head.vocab or p.max_len != head.max_len for p in parts):
+            raise KarelValueError("only sets of one vocabulary and max_len can be concatenated")
+        offsets = np.cumsum([0] + [p.agent.shape[0] for p in parts[:-1]])
+        return cls(
+            head.vocab, head.max_len,
+            np.concatenate([p.tokens for p in parts]),
+            np.concatenate([p.lengths for p in parts]),
+            np.concatenate([p.packed_masks for p in parts]),
+            np.concatenate([p.walls for p in parts]),
+            np.concatenate([p.first + offset for p, offset in zip(parts, offsets, strict=True)]),
+            np.concatenate([p.states for p in parts]),
+            np.concatenate([p.agent for p in parts]),
+            np.concatenate([p.markers for p in parts]),
+            np.concatenate([p.actions for p in parts]),
+        )  # fmt: skip
+
     def take(self, rows: np.ndarray | Sequence[int]) -> DemoSet:
         """A new set holding copies of the given programs (in that order)."""
         rows = np.asarray(rows, dtype=np.int64)
@@ -355,27 +398,39 @@ def demo_set_from_dataset(
     max_len: int = 40,
     progress: bool = False,
     desc: str = "reading",
+    chunk: int = 4096,
 ) -> DemoSet:
-    """The programs `indices` of an opened dataset, read once into a compact `DemoSet`."""
-    examples = []
-    for index in tqdm(np.asarray(indices).tolist(), desc=desc, unit="prog", disable=not progress):
-        examples.append(dataset.example(int(index)))
-    if not examples:
+    """The programs `indices` of an opened dataset, read once into a compact `DemoSet`.
+
+    Programs are read and compacted `chunk` at a time, so the one-hot states of the reference
+    layout (about 100 kB a program) never pile up in memory.
+    """
+    order = np.asarray(indices).tolist()
+    if not order:
         raise KarelError(f"{dataset.directory}: no programs to read ({desc})")
-    counts = {example.s_h.shape[0] for example in examples}
-    if len(counts) != 1:
-        raise KarelError(
-            f"{dataset.directory}: programs have {sorted(counts)} demonstrations; the VAE "
-            "batches need the same number for every program"
-        )
-    return DemoSet.from_reference(
-        [e.program for e in examples],
-        [e.s_h for e in examples],
-        [e.a_h for e in examples],
-        [e.a_h_len for e in examples],
-        vocab=dataset.vocab,
-        max_len=max_len,
-    )
+    parts: list[DemoSet] = []
+    demos: set[int] = set()
+    with tqdm(total=len(order), desc=desc, unit="prog", disable=not progress) as bar:
+        for begin in range(0, len(order), chunk):
+            examples = [dataset.example(int(i)) for i in order[begin : begin + chunk]]
+            demos.update(example.s_h.shape[0] for example in examples)
+            if len(demos) != 1:
+                raise KarelError(
+                    f"{dataset.directory}: programs have {sorted(demos)} demonstrations; the "
+                    "VAE batches need the same number for every program"
+                )
+            parts.append(
+                DemoSet.from_reference(
+                    [e.program for e in examples],
+                    [e.s_h for e in examples],
+                    [e.a_h for e in examples],
+                    [e.a_h_len for e in examples],
+                    vocab=dataset.vocab,
+                    max_len=max_len,
+                )
+            )
+            bar.update(len(examples))
+    return parts[0] if len(parts) == 1 else DemoSet.concatenate(parts)
 
 
 @dataclass(frozen=True, slots=True, eq=False)

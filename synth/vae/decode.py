@@ -68,7 +68,8 @@ def decode_latents(
     config = model.config
     vocab = model.vocab
     limit = config.max_len if max_len is None else int(max_len)
-    z = torch.as_tensor(latents, dtype=torch.float32)
+    device = next(model.parameters()).device
+    z = torch.as_tensor(latents, dtype=torch.float32).to(device)
     if z.ndim != 2 or z.shape[1] != config.latent:
         raise KarelValueError(
             f"latents must be (B, {config.latent}) for this model, got {tuple(z.shape)}"
@@ -86,21 +87,21 @@ def decode_latents(
     with torch.no_grad():
         context = model.decoder.context(z)
         state = context.unsqueeze(0).contiguous()
-        tokens = torch.full((rows,), def_id, dtype=torch.int64)
+        tokens = torch.full((rows,), def_id, dtype=torch.int64, device=device)
         for position in range(1, limit):
             if masker.complete.all():
                 break
             logits, state = model.decoder.step(tokens, state, context)
             mask = masker.mask()
-            logits = masked_logits(logits, torch.from_numpy(mask))
+            logits = masked_logits(logits, torch.from_numpy(mask).to(device))
             if sample:
                 assert rng is not None
-                chosen = _sample(logits, mask, rng, temperature)
+                chosen = _sample(logits.cpu(), mask, rng, temperature)
             else:
-                chosen = logits.argmax(dim=-1).numpy()
+                chosen = logits.argmax(dim=-1).cpu().numpy()
             masker.step(chosen)
             ids[:, position] = chosen
-            tokens = torch.from_numpy(chosen)
+            tokens = torch.from_numpy(chosen).to(device)
     if not masker.complete.all():  # the masks guarantee completion within max_len
         raise RuntimeError(f"decoding left rows incomplete after {limit} tokens (a mask bug)")
     lengths = (ids != vocab.pad_id).sum(axis=1).astype(np.int64)

@@ -157,13 +157,14 @@ def reconstruction_metrics(
 ) -> ReconstructionMetrics:
     """Program and execution reconstruction accuracies and the losses over `data`."""
     model.eval()
-    generator = torch.Generator().manual_seed(seed)
+    device = next(model.parameters()).device
+    generator = torch.Generator(device=device).manual_seed(seed)
     exact = executed = 0
     sums = dict.fromkeys(("total", "reconstruction", "kl", "executor", "tokens", "actions"), 0.0)
     rows = np.arange(len(data))
     for begin in range(0, len(data), config.eval_batch):
         chunk = rows[begin : begin + config.eval_batch]
-        batch = data.batch(chunk, demos=config.uses_executor)
+        batch = data.batch(chunk, demos=config.uses_executor).to(device)
         with torch.no_grad():
             losses = batch_losses(model, batch, config, generator)
             latents = model.embed(batch.tokens, batch.lengths)
@@ -259,7 +260,7 @@ def _tensorboard(directory: Path) -> Any:
 def _comparable(config: TrainConfig) -> dict[str, Any]:
     """The settings a resumed run must share with the stored one (epochs may grow)."""
     values = dataclasses.asdict(config)
-    for free in ("epochs", "threads", "eval_batch", "checkpoint_minutes"):
+    for free in ("epochs", "threads", "eval_batch", "checkpoint_minutes", "device"):
         values.pop(free)
     return values
 
@@ -298,10 +299,11 @@ def train_vae(
             f"does not fit the model ({model_config.vocab}, max_len {model_config.max_len})"
         )
     torch.manual_seed(config.seed)
-    model = ProgramVAE(model_config)
+    device = torch.device(config.device)
+    model = ProgramVAE(model_config).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, config.lr_step, config.lr_gamma)
-    generator = torch.Generator().manual_seed(config.seed)
+    generator = torch.Generator(device=device).manual_seed(config.seed)
     epoch, step, elapsed = 0, 0, 0.0
     # Running sums of the epoch in progress: the six loss terms (weighted by programs), programs
     # seen, training seconds; kept in last.pt so a resumed epoch reports the whole epoch.
@@ -331,7 +333,7 @@ def train_vae(
         model.load_state_dict(stored["state_dict"])
         optimizer.load_state_dict(stored["optimizer"])
         scheduler.load_state_dict(stored["scheduler"])
-        generator.set_state(stored["generator"])
+        generator.set_state(stored["generator"])  # a CPU ByteTensor for every device
         epoch, step, elapsed = int(stored["epoch"]), int(stored["step"]), float(stored["elapsed"])
         partial = [float(value) for value in stored["partial"]]
         history = list(stored["history"])
@@ -374,7 +376,7 @@ def train_vae(
         model.train()
         while step < steps_per_epoch:
             rows = order[step * config.batch_size : (step + 1) * config.batch_size]
-            batch = train.batch(rows, demos=config.uses_executor)
+            batch = train.batch(rows, demos=config.uses_executor).to(device)
             losses = batch_losses(model, batch, config, generator)
             optimizer.zero_grad(set_to_none=True)
             losses.total.backward()

@@ -162,3 +162,23 @@ def test_decode_checks_its_arguments() -> None:
         decode_latents(model, np.zeros((3, 8)))
     with pytest.raises(KarelValueError, match="Generator"):
         decode_latents(model, np.zeros((3, 16)), sample=True)
+
+
+def test_batches_move_to_a_device_with_lengths_left_on_the_cpu(data: DemoSet) -> None:
+    batch = data.batch(np.arange(3))
+    assert batch.to("cpu") is batch
+    moved = batch.to("meta")
+    assert moved.tokens.device.type == moved.token_masks.device.type == "meta"
+    assert moved.action_targets is not None and moved.action_targets.device.type == "meta"
+    assert moved.demos is not None and moved.demos["states"].device.type == "meta"
+    assert moved.lengths.device.type == moved.demos["steps"].device.type == "cpu"
+
+
+def test_reading_in_chunks_gives_the_same_set(dataset_dir: str) -> None:
+    dataset = open_dataset(dataset_dir)
+    rows = np.arange(20)
+    whole = demo_set_from_dataset(dataset, rows)
+    pieces = demo_set_from_dataset(dataset, rows, chunk=7)
+    for name in ("tokens", "lengths", "packed_masks", "walls", "first", "states", "agent",
+                 "markers", "actions"):  # fmt: skip
+        assert np.array_equal(getattr(whole, name), getattr(pieces, name)), name
