@@ -41,7 +41,7 @@ from karel_lang.interpreter import (
 from karel_lang.world import COUNT_CHANNEL_OFFSET, HPRL_CHANNELS, WALL_CHANNEL
 from synth.dataset.config import DatasetConfig, UnchangedRule
 from synth.dataset.rules import Rejection
-from synth.dataset.worlds import WorldStream
+from synth.dataset.worlds import WorldStream, valid_batch
 
 __all__ = ["DemoRecorder", "Demonstrations"]
 
@@ -138,7 +138,7 @@ class DemoRecorder:
         picked = np.concatenate(chosen)[:need]
         used = int(picked[-1]) + 1
         walls, markers, agent = self.stream.peek(used)
-        selected = WorldBatch(walls[picked], markers[picked], agent[picked])
+        selected = valid_batch(walls[picked], markers[picked], agent[picked])
         self.stream.advance(used)
         return self._trace(compiled, selected, used)
 

@@ -15,13 +15,15 @@ program sampler draws from another stream in another way.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from karel_lang.errors import KarelValueError
 from karel_lang.interpreter import WorldBatch
 from karel_lang.world import MARKER_DTYPE
 
-__all__ = ["WorldStream", "random_start_states"]
+__all__ = ["WorldStream", "random_start_states", "valid_batch"]
 
 
 def random_start_states(
@@ -124,6 +126,7 @@ class WorldStream:
             wall_prob=self._probs[0],
             marker_prob=self._probs[1],
         )
+        WorldBatch(*fresh)  # validate the block once; `batch` hands out slices of it
         start = self._position
         self._walls = np.concatenate([self._walls[start:], fresh[0]])
         self._markers = np.concatenate([self._markers[start:], fresh[1]])
@@ -146,4 +149,24 @@ class WorldStream:
         """States `start..stop-1` of the next ones (relative to the read position) as a batch."""
         self._ensure(stop)
         span = slice(self._position + start, self._position + stop)
-        return WorldBatch(self._walls[span], self._markers[span], self._agent[span])
+        return valid_batch(self._walls[span], self._markers[span], self._agent[span])
+
+
+_BATCH_FIELDS = tuple(f.name for f in dataclasses.fields(WorldBatch))
+
+
+def valid_batch(walls: np.ndarray, markers: np.ndarray, agent: np.ndarray) -> WorldBatch:
+    """A `WorldBatch` of arrays taken (by slicing or row selection) from arrays that already
+    passed `WorldBatch`'s validation, without validating them again.
+
+    Validation costs ~20 µs a batch and a dataset program runs ~3 batches, a tenth of its
+    whole cost; rows of validated, C-contiguous arrays are valid and C-contiguous. Should
+    `WorldBatch` ever hold more than these three arrays, this falls back to the constructor.
+    """
+    if _BATCH_FIELDS != ("walls", "markers", "agent"):
+        return WorldBatch(walls, markers, agent)
+    batch = object.__new__(WorldBatch)
+    object.__setattr__(batch, "walls", walls)
+    object.__setattr__(batch, "markers", markers)
+    object.__setattr__(batch, "agent", agent)
+    return batch

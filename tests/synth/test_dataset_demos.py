@@ -8,6 +8,7 @@ import pytest
 
 from karel_lang import parse
 from karel_lang.errors import KarelValueError
+from karel_lang.interpreter import WorldBatch, run_batch
 from karel_lang.printer import to_tokens
 from karel_lang.samplers import DatasetSampler
 from karel_lang.world import HPRL_CHANNELS, MARKER_DTYPE, World, random_world
@@ -225,3 +226,17 @@ def test_world_stream_is_seeded_and_peek_does_not_consume() -> None:
     assert a.consumed == b.consumed == 7
     other = WorldStream(np.random.default_rng(4), block=64)
     assert not np.array_equal(other.peek(10)[0], first[0])
+
+
+def test_batches_of_a_validated_stream_equal_checked_ones() -> None:
+    stream = WorldStream(np.random.default_rng(8), block=256)
+    fast = stream.batch(10, 60)
+    checked = WorldBatch(*(x[10:60] for x in stream.peek(60)))
+    program = _program("WHILE c( frontIsClear c) w( move w) putMarker")
+    config = DatasetConfig()
+    for name in ("walls", "markers", "agent"):
+        assert np.array_equal(getattr(fast, name), getattr(checked, name))
+        assert getattr(fast, name).flags.c_contiguous
+    a = run_batch(program, fast, config.semantics())
+    b = run_batch(program, checked, config.semantics())
+    assert np.array_equal(a.reasons, b.reasons) and np.array_equal(a.markers, b.markers)
