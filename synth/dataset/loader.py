@@ -247,18 +247,7 @@ class ProgramDataset:
         return _stack_rows(rows)
 
     def _index_lengths(self) -> np.ndarray:
-        rows: list[np.ndarray] = []
-        by_file: dict[int, dict[str, np.ndarray]] = {}
-        for source in self._sources:
-            table = by_file.get(source.file)
-            if table is None:
-                with h5py.File(self._files[source.file], "r") as f:
-                    index = f[INDEX_GROUP]
-                    names = index["groups"].asstr()[()]
-                    lengths = index["s_h_len"][()].astype(np.int64)
-                table = dict(zip(names, lengths, strict=True))
-                by_file[source.file] = table
-            rows.append(table[source.group])
+        rows = [self._compact_of(s.file).lengths[s.row] for s in self._sources]
         return _stack_rows(rows)
 
     def batch(
