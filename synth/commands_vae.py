@@ -7,6 +7,19 @@ the published LEAPS / HPRL files), trains, and writes MODEL_DIR/model.pt (the be
 checkpoint), last.pt (for --resume), config.json and metrics.csv. Every model and training
 setting has its own flag (`karel train-vae --help`). PyTorch is imported only when the command
 runs, so other subcommands start without it.
+
+Recipes (throughput: `benchmarks/vae.py`; about 150-190 programs/s on one core of the shared
+2-core machine, batch 256 with demonstrations):
+
+    # the largest CPU training that fits a few hours here (85k programs x 18 epochs, ~3 h)
+    karel dataset --n 100000 --out data/hprl-100k --workers 2
+    karel train-vae --data data/hprl-100k --out models/hprl-64 --latent 64 --epochs 18 \
+        --validation-programs 5000 --threads 1
+
+    # HPRL's full training: 1M programs (850k train), 30 epochs (~40 h on one CPU core; on a
+    # GPU add --device cuda)
+    karel dataset --n 1000000 --out data/hprl-1m --workers 16
+    karel train-vae --data data/hprl-1m --out models/hprl-64-1m --latent 64 --epochs 30
 """
 
 from __future__ import annotations
