@@ -1,9 +1,11 @@
 """The settings of the program dataset generator (SPEC §4), in one frozen, typed value.
 
 Every field is one setting of HPRL's improved generator (NTURobotLearningLab/HPRL
-`karel_env/generator_option_key2door.py`, its defaults in brackets where they differ in name)
-or of how we lay the work out in chunks. The content of a dataset depends on every field except
-`n`, which only says how many programs to keep: a smaller `n` gives a prefix of a larger one.
+`karel_env/generator_option_key2door.py`; the defaults are its values) or of how we lay the
+work out in chunks. Where we read the reference differently from SPEC §4's wording, the field
+says so (`token_limit`, `max_calls`, `unchanged`). The content of a dataset depends on every
+field except `n`, which only says how many programs to keep (a smaller `n` gives a prefix of a
+larger one), and `compression`, which changes the files' bytes only.
 """
 
 from __future__ import annotations
