@@ -10,8 +10,9 @@ the unit a search's budget counts. Rows, per lelis task:
 - the three programs of issue 4 (each wrapped in `DEF run m( ... m)`): the evaluator is called
   repeatedly until --min-time seconds pass; evaluations/s over that time;
 - `random`: --random fresh programs of the lelis sampler (seed 1) evaluated once each, the
-  hill-climbing workload; the interpreter's compile cache is cleared before each measurement so
-  every program is compiled, as new programs in a search are.
+  hill-climbing workload; the interpreter's compile caches (programs and subtrees) are cleared
+  before each measurement so every program is compiled from scratch. (A search compiles less:
+  a neighbour shares all but one subtree with its parent, whose code is cached.)
 
 Each figure is the median of --repeats measurements, single thread. The reference figures are
 issue 4's (the lelis reference implementation on this machine, one core): a range over the
@@ -33,7 +34,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from karel_lang.interpreter import compile as interpreter_compile
+from karel_lang.interpreter.compile import clear_compile_cache
 from karel_lang.parser import parse
 from karel_lang.printer import to_line
 from karel_lang.samplers import LelisSampler
@@ -92,7 +93,7 @@ def task_rows(
         rows.append(_row(task, name, measure(call, repeats, min_time), mean))
 
     def call_random() -> int:
-        interpreter_compile._compile_cached.cache_clear()  # compile every program, as a search
+        clear_compile_cache()  # compile every program and subtree from scratch
         for program in random_programs:
             evaluator(program)
         return len(random_programs)

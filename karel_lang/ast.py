@@ -81,10 +81,21 @@ class Node:
     # Names of the fields that hold child nodes (a node or a tuple of nodes), in order.
     child_fields: ClassVar[tuple[str, ...]] = ()
 
+    # The node's hash, computed on first use (see `_node_hash`). Not an init field, not
+    # compared, not shown and not pickled (`__reduce__`): a hash is only valid in the process
+    # that computed it. `dataclasses.replace` and every constructor start it empty.
+    _hash: int | None = dataclasses.field(
+        default=None, init=False, repr=False, compare=False, hash=False
+    )
+
     def __str__(self) -> str:
         from karel_lang.printer import to_line
 
         return to_line(self)
+
+    def __reduce__(self) -> tuple[type[Node], tuple[object, ...]]:
+        # Rebuild through the constructor (validated, hash cache empty) from the init fields.
+        return type(self), tuple(getattr(self, name) for name in _init_fields(type(self)))
 
 
 def _as_body(node: Node, name: str, value: object) -> None:
@@ -248,8 +259,57 @@ NODE_TYPES: tuple[type[Node], ...] = (
     Not,
 )
 
+
+_INIT_FIELDS: dict[type[Node], tuple[str, ...]] = {}
+
+
+def _init_fields(cls: type[Node]) -> tuple[str, ...]:
+    """The constructor's field names of node class `cls`, in order (cached)."""
+    names = _INIT_FIELDS.get(cls)
+    if names is None:
+        names = _INIT_FIELDS[cls] = tuple(f.name for f in dataclasses.fields(cls) if f.init)
+    return names
+
+
+def _node_hash(node: Node) -> int:
+    """The hash of `node`, cached on every node it had to compute.
+
+    The dataclass-generated hash rehashes the whole subtree on every dict lookup (and recurses,
+    so a tree nested ~1,000 deep overflows the stack). Here each node stores its hash: a
+    neighbour built by replacing one subtree shares every other node with its parent program,
+    so hashing it costs only the new nodes. Uncached descendants are found with an explicit
+    stack and hashed children-first, so the hash of a node's fields (its class, its kind or
+    count, the tuple of its children) only ever reads cached child hashes. Equal nodes get
+    equal hashes: the value depends on the class and field values only. Stable within a
+    process (enum members and classes hash by identity/name there), never across processes.
+    """
+    cached = node._hash
+    if cached is not None:
+        return cached
+    pending = [node]
+    order: list[Node] = []
+    while pending:
+        current = pending.pop()
+        order.append(current)
+        for name in current.child_fields:
+            value = getattr(current, name)
+            if isinstance(value, tuple):
+                pending.extend(kid for kid in value if kid._hash is None)
+            elif value._hash is None:
+                pending.append(value)
+    # `order` lists every node before its descendants, so reversed it is children-first.
+    for current in reversed(order):
+        if current._hash is None:
+            cls = type(current)
+            value = hash((cls, *(getattr(current, name) for name in _init_fields(cls))))
+            object.__setattr__(current, "_hash", value)
+    return node._hash  # type: ignore[return-value]
+
+
 # Make sure every subclass declares its node-valued fields; a typo here would silently hide
-# children from every traversal.
+# children from every traversal. Each class gets the cached hash: `@dataclass` generates a
+# field-tuple `__hash__` per class (frozen + eq), so it is replaced after decoration.
 for _cls in NODE_TYPES:
     _names = {f.name for f in dataclasses.fields(_cls)}
     assert set(_cls.child_fields) <= _names, _cls
+    _cls.__hash__ = _node_hash  # type: ignore[method-assign,assignment]

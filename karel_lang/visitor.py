@@ -32,16 +32,34 @@ def children(node: Node) -> tuple[Node, ...]:
     return tuple(out)
 
 
+# Constructor field names per node class, as a tuple (argument order) and a set (checks).
+_FIELDS: dict[type[Node], tuple[tuple[str, ...], frozenset[str]]] = {}
+
+
+def _fields(cls: type[Node]) -> tuple[tuple[str, ...], frozenset[str]]:
+    found = _FIELDS.get(cls)
+    if found is None:
+        names = tuple(f.name for f in dataclasses.fields(cls) if f.init)
+        found = _FIELDS[cls] = (names, frozenset(names))
+    return found
+
+
 def replace(node: N, **changes: Any) -> N:
-    """A copy of `node` with some fields replaced (validated like any new node)."""
-    names = [field.name for field in dataclasses.fields(node)]
-    unknown = sorted(set(changes) - set(names))
-    if unknown:
+    """A copy of `node` with some fields replaced (validated like any new node).
+
+    Calls the constructor directly with the field names cached per class: mutation operators
+    rebuild a root-to-site path of nodes for every neighbour, and `dataclasses.replace`
+    re-derives the field list on each call (several times slower).
+    """
+    cls = type(node)
+    names, known = _fields(cls)
+    if not known.issuperset(changes):
+        unknown = sorted(set(changes) - known)
         raise KarelValueError(
-            f"{type(node).__name__} has no field {', '.join(map(repr, unknown))}; "
+            f"{cls.__name__} has no field {', '.join(map(repr, unknown))}; "
             f"its fields are {', '.join(names)}"
         )
-    return dataclasses.replace(node, **changes)
+    return cls(*[changes[name] if name in changes else getattr(node, name) for name in names])
 
 
 def iter_nodes(node: Node) -> Iterator[Node]:

@@ -26,7 +26,15 @@ import numpy as np
 
 from karel_lang.ast import ComposedProgram, Program
 from karel_lang.errors import KarelValueError
-from karel_lang.interpreter import BatchResult, TaskHook, Termination, WorldBatch, run_batch
+from karel_lang.interpreter import (
+    BatchResult,
+    BoundBatch,
+    TaskHook,
+    Termination,
+    WorldBatch,
+    compile_program,
+    run_batch,
+)
 from karel_lang.printer import to_line
 from karel_lang.semantics import Semantics
 from rl.tasks import StartStates, Task, get_task, start_states
@@ -111,7 +119,12 @@ def _prepare(task: Task, seeds: tuple[int, ...] | None, semantics: Semantics) ->
     states = start_states(task, seeds)
     # The interpreter copies what it mutates; writeable copies avoid a copy on every call.
     batch = WorldBatch(states.walls.copy(), states.markers.copy(), states.agents.copy())
-    hook = TaskHook(task.spec.step, name=task.describe(), mutates_markers=task.spec.mutates_markers)
+    hook = TaskHook(
+        task.spec.step,
+        name=task.describe(),
+        mutates_markers=task.spec.mutates_markers,
+        step_actions=task.step_actions,
+    )
     return _Prepared(states, batch, states.tstate.copy(), task.rule_params, hook, semantics)
 
 
@@ -154,7 +167,10 @@ class Evaluator:
     ) -> None:
         self.task = resolve_task(task, suite, **params)
         chosen = _seeds_for(self.task, seeds, n_configs)
-        self._prepared = _prepare(self.task, chosen, semantics or self.task.semantics)
+        p = self._prepared = _prepare(self.task, chosen, semantics or self.task.semantics)
+        # The evaluator's own bound batch (outputs and scratch are per instance, so two
+        # evaluators of one task never share them).
+        self._bound = BoundBatch(p.batch, p.semantics, p.hook, p.tstate, p.params)
 
     @property
     def seeds(self) -> tuple[int, ...]:
@@ -198,12 +214,13 @@ class Evaluator:
         return run_batch(program, p.batch, p.semantics, p.hook, p.tstate, p.params, trace=trace)
 
     def __call__(self, program: AnyProgram) -> float:
-        """The mean return of `program` over the configurations."""
-        returns = self.run(program).returns
-        total = 0.0
-        for value in returns:
-            total += value
-        return float(total / returns.shape[0])
+        """The mean return of `program` over the configurations.
+
+        The hot path of every search: one compiled-cache lookup and one kernel call on the
+        bound batch, which sums the returns left to right in float64 and divides by their
+        number, as `mean_left_to_right` does.
+        """
+        return self._bound.mean_return(compile_program(program))
 
     def evaluate(self, program: AnyProgram) -> Evaluation:
         """The full record: mean, per-configuration returns, actions, calls, reasons."""

@@ -1,45 +1,50 @@
 """Compiling an AST into the flat instruction array the compiled core executes.
 
-Each program is compiled once (cached by AST value) into rows of four int32 values
-`(opcode, a, b, jump)`; jumps are relative to the instruction, so a compiled fragment can be
-placed anywhere and the compiler is a plain bottom-up `Visitor` that concatenates its
-children's fragments. Layouts (offsets count instructions):
+Each instruction is a row of four int32 values `(opcode, a, b, jump)`. Jumps are relative to
+the instruction, and loop state (a REPEAT counter, a WHILE's repeat-detector memory) is keyed by
+the position of its instruction in the final array, so the code of a subtree is the same
+wherever it is placed. That makes compiled subtrees reusable: the compiler keeps the code of
+every statement it compiled (cached by AST value, which costs one dict lookup now that nodes
+cache their hash), and compiling a program re-emits only the nodes it has not seen. A
+hill-climbing neighbour differs from its parent by one subtree, so its compile touches only the
+path from the root to the change and the fresh subtree; the rest is joined from cached bytes.
+Layouts (offsets count instructions):
 
     action         ACT kind
     IF c body      COND c (-> after body) ; body
     IFELSE c t e   COND c (-> e) ; t ; JUMP (-> after e) ; e
-    WHILE c body   COND c (-> after) ; LOOP slot ; body ; JUMP (-> COND)
-    REPEAT n body  RINIT slot n ; RNEXT slot (-> after) ; body ; JUMP (-> RNEXT)
+    WHILE c body   COND c (-> after) ; LOOP ; body ; JUMP (-> COND)
+    REPEAT n body  RINIT n ; RNEXT (-> after) ; body ; JUMP (-> RNEXT)
     program        body ; END
 
 A composed program is its sub-programs' code one after another; `starts` holds where each one
-begins. Every WHILE and REPEAT occurrence gets its own slot (loop-detector memory, repeat
-counter), numbered across the whole composed program, so two equal loops at different places
-never share memory.
+begins. Every WHILE and REPEAT occurrence sits at its own position, so two equal loops at
+different places never share memory.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import struct
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 
 from karel_lang.ast import (
     Action,
+    ActionKind,
     ComposedProgram,
     If,
     IfElse,
+    Node,
     Not,
     Perception,
+    PerceptionKind,
     Program,
     Repeat,
     While,
 )
 from karel_lang.errors import KarelValueError
-from karel_lang.visitor import Visitor
 
 __all__ = [
     "OP_ACT",
@@ -50,6 +55,7 @@ __all__ = [
     "OP_RINIT",
     "OP_RNEXT",
     "CompiledProgram",
+    "clear_compile_cache",
     "compile_program",
 ]
 
@@ -58,9 +64,9 @@ OP_END = 0  # end of a (sub-)program
 OP_ACT = 1  # a = world action index; one call
 OP_COND = 2  # a = perception index, b = 1 if negated; jump when false; one call
 OP_JUMP = 3  # unconditional relative jump
-OP_LOOP = 4  # a = WHILE slot: the repeat detector's check at the start of an iteration
-OP_RINIT = 5  # a = REPEAT slot, b = count
-OP_RNEXT = 6  # a = REPEAT slot: jump out when the counter is 0, else decrement it
+OP_LOOP = 4  # the repeat detector's check at the start of a WHILE iteration (memory: its pc)
+OP_RINIT = 5  # b = count: set the counter of the RNEXT that follows
+OP_RNEXT = 6  # jump out when its counter (keyed by its pc) is 0, else decrement it
 
 _NAMES = {
     OP_END: "END",
@@ -72,8 +78,25 @@ _NAMES = {
     OP_RNEXT: "RNEXT",
 }
 
-Instr = tuple[int, int, int, int]
-Fragment = list[Instr]
+# One instruction as native int32 bytes; fragments are concatenated bytes of these.
+_INSTR = struct.Struct("=4i")
+_BYTES = _INSTR.size
+_pack = _INSTR.pack
+# Tables keyed by the enum member's value string (`_value_`): an Enum hashes in Python code,
+# several times slower than a string, and these lookups run for every action and condition.
+_ACTION_CODE = {kind._value_: _pack(OP_ACT, kind.index, 0, 0) for kind in ActionKind}
+_LOOP_CODE = _pack(OP_LOOP, 0, 0, 0)
+_END_CODE = _pack(OP_END, 0, 0, 0)
+_PERCEPTION_INDEX = {kind._value_: kind.index for kind in PerceptionKind}
+
+# A compiled statement or program body: (code bytes, WHILE occurrences, REPEAT occurrences).
+_Fragment = tuple[bytes, int, int]
+
+# Compiled subtrees by AST value. Cleared when it grows past the limit (checked between
+# programs, so a compile never loses the fragments it is assembling); each entry is a few
+# hundred bytes, and a search revisits recent subtrees far more than old ones.
+_FRAGMENTS: dict[Node, _Fragment] = {}
+_FRAGMENT_LIMIT = 200_000
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -87,9 +110,9 @@ class CompiledProgram:
     starts: np.ndarray
     """int64 (P,): index of each sub-program's first instruction; read-only."""
     n_while: int
-    """WHILE slots (loop-detector memories)."""
+    """WHILE occurrences (loop-detector memories)."""
     n_repeat: int
-    """REPEAT slots (counters)."""
+    """REPEAT occurrences (counters)."""
 
     def disassemble(self) -> str:
         """The instructions, one per line with absolute jump targets, for debugging."""
@@ -104,76 +127,162 @@ class CompiledProgram:
         return "\n".join(lines)
 
 
-class _Compiler(Visitor[Any]):
-    """Bottom-up: statements become fragments; conditions become (perception index, negated)."""
+class _IdentityMemo:
+    """A fragment memo keyed by node identity, for trees too deep to compare by value.
+
+    Value equality of two distinct, equal subtrees recurses once per level; a tree nested
+    ~1,000 deep exceeds Python's recursion limit there, so such a tree is compiled with a
+    private memo that never compares nodes (and is not cached)."""
 
     def __init__(self) -> None:
-        self.n_while = 0
-        self.n_repeat = 0
+        self._memo: dict[int, _Fragment] = {}
+        self._keep: list[Node] = []  # keeps the keyed nodes alive, so ids stay unique
 
-    def visit_Perception(self, node: Perception) -> tuple[int, int]:
-        return node.kind.index, 0
+    def get(self, node: Node) -> _Fragment | None:
+        return self._memo.get(id(node))
 
-    def visit_Not(self, node: Not, perception: tuple[int, int]) -> tuple[int, int]:
-        return perception[0], 1
-
-    def visit_Action(self, node: Action) -> Fragment:
-        return [(OP_ACT, node.kind.index, 0, 0)]
-
-    def visit_If(self, node: If, cond: tuple[int, int], body: tuple[Fragment, ...]) -> Fragment:
-        code = _concat(body)
-        return [(OP_COND, cond[0], cond[1], len(code) + 1), *code]
-
-    def visit_IfElse(
-        self,
-        node: IfElse,
-        cond: tuple[int, int],
-        then_body: tuple[Fragment, ...],
-        else_body: tuple[Fragment, ...],
-    ) -> Fragment:
-        then_code, else_code = _concat(then_body), _concat(else_body)
-        return [
-            (OP_COND, cond[0], cond[1], len(then_code) + 2),
-            *then_code,
-            (OP_JUMP, 0, 0, len(else_code) + 1),
-            *else_code,
-        ]
-
-    def visit_While(
-        self, node: While, cond: tuple[int, int], body: tuple[Fragment, ...]
-    ) -> Fragment:
-        slot = self.n_while
-        self.n_while += 1
-        code = _concat(body)
-        return [
-            (OP_COND, cond[0], cond[1], len(code) + 3),
-            (OP_LOOP, slot, 0, 0),
-            *code,
-            (OP_JUMP, 0, 0, -(len(code) + 2)),
-        ]
-
-    def visit_Repeat(self, node: Repeat, body: tuple[Fragment, ...]) -> Fragment:
-        slot = self.n_repeat
-        self.n_repeat += 1
-        code = _concat(body)
-        return [
-            (OP_RINIT, slot, node.count, 0),
-            (OP_RNEXT, slot, 0, len(code) + 2),
-            *code,
-            (OP_JUMP, 0, 0, -(len(code) + 1)),
-        ]
-
-    def visit_Program(self, node: Program, body: tuple[Fragment, ...]) -> Fragment:
-        return [*_concat(body), (OP_END, 0, 0, 0)]
-
-    def generic_visit(self, node: Any, *fields: Any) -> Any:
-        raise KarelValueError(
-            f"cannot compile a {type(node).__name__} node; pass a Program or ComposedProgram"
-        )
+    def __setitem__(self, node: Node, fragment: _Fragment) -> None:
+        self._memo[id(node)] = fragment
+        self._keep.append(node)
 
 
-def _concat(fragments: Sequence[Fragment]) -> Fragment:
-    return [instr for fragment in fragments for instr in fragment]
+_Memo = dict[Node, _Fragment] | _IdentityMemo
+
+
+# COND instructions are a 12-byte prefix (opcode, perception index, negated) per condition
+# value plus the 4-byte jump; small jumps come from a table (packing costs a function call).
+_COND_PREFIX = {kind._value_: struct.pack("=3i", OP_COND, kind.index, 0) for kind in PerceptionKind}
+_NOT_PREFIX = {kind._value_: struct.pack("=3i", OP_COND, kind.index, 1) for kind in PerceptionKind}
+_JUMP = struct.Struct("=i").pack
+_JUMPS = [_JUMP(j) for j in range(1024)]
+
+
+def _cond_head(cond: Perception | Not, jump: int) -> bytes:
+    """The COND instruction of `cond` jumping `jump` instructions when false."""
+    if type(cond) is Not:
+        prefix = _NOT_PREFIX[cond.perception.kind._value_]
+    else:
+        prefix = _COND_PREFIX[cond.kind._value_]  # type: ignore[union-attr]
+    return prefix + (_JUMPS[jump] if jump < 1024 else _JUMP(jump))
+
+
+# The emitters below return a node's fragment, or None after pushing the body statements that
+# `memo` lacks onto `stack` (`_fragment` emits those first and then retries the node).
+
+
+def _body(body: tuple, memo: _Memo, stack: list[Node]) -> _Fragment | None:
+    """The joined code of a body, or None (its missing statements pushed)."""
+    if len(body) == 1:
+        stmt = body[0]
+        if type(stmt) is Action:
+            return _ACTION_CODE[stmt.kind._value_], 0, 0
+        found = memo.get(stmt)
+        if found is None:
+            stack.append(stmt)
+        return found
+    parts = []
+    n_while = n_repeat = 0
+    missing = False
+    for stmt in body:
+        if type(stmt) is Action:
+            parts.append(_ACTION_CODE[stmt.kind._value_])
+            continue
+        found = memo.get(stmt)
+        if found is None:
+            stack.append(stmt)
+            missing = True
+        else:
+            parts.append(found[0])
+            n_while += found[1]
+            n_repeat += found[2]
+    if missing:
+        return None
+    return b"".join(parts), n_while, n_repeat
+
+
+def _emit_if(node: If, memo: _Memo, stack: list[Node]) -> _Fragment | None:
+    body = _body(node.body, memo, stack)
+    if body is None:
+        return None
+    code, n_while, n_repeat = body
+    return _cond_head(node.cond, len(code) // _BYTES + 1) + code, n_while, n_repeat
+
+
+def _emit_ifelse(node: IfElse, memo: _Memo, stack: list[Node]) -> _Fragment | None:
+    then_body = _body(node.then_body, memo, stack)
+    else_body = _body(node.else_body, memo, stack)
+    if then_body is None or else_body is None:
+        return None
+    then_code, then_while, then_repeat = then_body
+    else_code, else_while, else_repeat = else_body
+    head = _cond_head(node.cond, len(then_code) // _BYTES + 2)
+    jump = _pack(OP_JUMP, 0, 0, len(else_code) // _BYTES + 1)
+    code = b"".join((head, then_code, jump, else_code))
+    return code, then_while + else_while, then_repeat + else_repeat
+
+
+def _emit_while(node: While, memo: _Memo, stack: list[Node]) -> _Fragment | None:
+    body = _body(node.body, memo, stack)
+    if body is None:
+        return None
+    code, n_while, n_repeat = body
+    size = len(code) // _BYTES
+    back = _pack(OP_JUMP, 0, 0, -(size + 2))
+    code = b"".join((_cond_head(node.cond, size + 3), _LOOP_CODE, code, back))
+    return code, n_while + 1, n_repeat
+
+
+def _emit_repeat(node: Repeat, memo: _Memo, stack: list[Node]) -> _Fragment | None:
+    body = _body(node.body, memo, stack)
+    if body is None:
+        return None
+    code, n_while, n_repeat = body
+    size = len(code) // _BYTES
+    head = _pack(OP_RINIT, 0, node.count, 0) + _pack(OP_RNEXT, 0, 0, size + 2)
+    back = _pack(OP_JUMP, 0, 0, -(size + 1))
+    return b"".join((head, code, back)), n_while, n_repeat + 1
+
+
+def _emit_program(node: Program, memo: _Memo, stack: list[Node]) -> _Fragment | None:
+    body = _body(node.body, memo, stack)
+    if body is None:
+        return None
+    code, n_while, n_repeat = body
+    return code + _END_CODE, n_while, n_repeat
+
+
+_EMITTERS = {
+    If: _emit_if,
+    IfElse: _emit_ifelse,
+    While: _emit_while,
+    Repeat: _emit_repeat,
+    Program: _emit_program,
+}
+
+
+def _fragment(root: Program, memo: _Memo) -> _Fragment:
+    """The fragment of `root`, emitting what `memo` lacks children-first (explicit stack).
+
+    A node stays on the stack until its emitter finds every body statement in `memo`; the
+    statements it lacks are pushed above it and emitted first. So each missing node is emitted
+    once, plus one partial attempt for a node whose children had to be emitted first.
+    """
+    found = memo.get(root)
+    if found is not None:
+        return found
+    stack: list[Node] = [root]
+    while stack:
+        node = stack[-1]
+        emit = _EMITTERS.get(type(node))
+        if emit is None:
+            raise KarelValueError(
+                f"cannot compile a {type(node).__name__} node; pass a Program or ComposedProgram"
+            )
+        fragment = emit(node, memo, stack)  # type: ignore[operator]
+        if fragment is not None:  # nothing was pushed: `node` is still on top
+            stack.pop()
+            memo[node] = fragment
+    return memo.get(root)  # type: ignore[return-value]
 
 
 def compile_program(program: Program | ComposedProgram) -> CompiledProgram:
@@ -181,33 +290,53 @@ def compile_program(program: Program | ComposedProgram) -> CompiledProgram:
     try:
         return _compile_cached(program)
     except RecursionError:
-        # Hashing an AST nested more than ~900 levels deep exceeds Python's recursion limit
-        # (dataclass __hash__ recurses); such a program is compiled, just not cached.
-        return _compile(program)
+        # Comparing two distinct equal ASTs nested more than ~900 levels deep exceeds Python's
+        # recursion limit (dataclass __eq__ recurses); such a program is compiled, just not
+        # cached, with a memo that never compares nodes.
+        return _compile(program, _IdentityMemo())
+
+
+def clear_compile_cache() -> None:
+    """Forget every compiled program and subtree (benchmarks measure cold compiles)."""
+    _compile_cached.cache_clear()
+    _FRAGMENTS.clear()
 
 
 @lru_cache(maxsize=200_000)
 def _compile_cached(program: Program | ComposedProgram) -> CompiledProgram:
-    return _compile(program)
+    if len(_FRAGMENTS) > _FRAGMENT_LIMIT:
+        _FRAGMENTS.clear()
+    return _compile(program, _FRAGMENTS)
 
 
-def _compile(program: Program | ComposedProgram) -> CompiledProgram:
-    if isinstance(program, ComposedProgram):
-        programs: tuple[Program, ...] = program.programs
-    elif isinstance(program, Program):
-        programs = (program,)
+# One instruction row: a (4,) int32 sub-array dtype, so `frombuffer` yields (N, 4) directly.
+_ROW = np.dtype((np.int32, (4,)))
+_FIRST_START = np.zeros(1, np.int64)
+_FIRST_START.flags.writeable = False
+
+
+def _compile(program: Program | ComposedProgram, memo: _Memo) -> CompiledProgram:
+    if isinstance(program, Program):
+        code, n_while, n_repeat = _fragment(program, memo)
+        starts = _FIRST_START
+    elif isinstance(program, ComposedProgram):
+        parts = []
+        offsets = []
+        n_while = n_repeat = size = 0
+        for sub in program.programs:
+            sub_code, loops, repeats = _fragment(sub, memo)
+            offsets.append(size)
+            parts.append(sub_code)
+            size += len(sub_code) // _BYTES
+            n_while += loops
+            n_repeat += repeats
+        code = b"".join(parts)
+        starts = np.array(offsets, dtype=np.int64)
+        starts.flags.writeable = False
     else:
         raise KarelValueError(
             f"compile_program needs a Program or ComposedProgram, got {type(program).__name__}"
         )
-    compiler = _Compiler()
-    code: Fragment = []
-    starts = []
-    for sub in programs:
-        starts.append(len(code))
-        code.extend(compiler.visit(sub))
-    array = np.array(code, dtype=np.int32).reshape(-1, 4)
-    array.flags.writeable = False
-    start_array = np.array(starts, dtype=np.int64)
-    start_array.flags.writeable = False
-    return CompiledProgram(program, array, start_array, compiler.n_while, compiler.n_repeat)
+    # (N, 4) int32, read-only like the bytes it views: the core never writes its code.
+    array = np.frombuffer(code, dtype=_ROW)
+    return CompiledProgram(program, array, starts, n_while, n_repeat)

@@ -22,6 +22,12 @@ and stops afterwards. The arguments, all C-contiguous numpy arrays of that one w
 - `action` int64: the world action index (0 move, 1 turnLeft, 2 turnRight, 3 pickMarker,
   4 putMarker).
 
+A rule that ignores some actions (most react only to `move`, or only to `pickMarker` and
+`putMarker`) declares the others out of `TaskHook.step_actions`: the core then skips the call
+for them, which costs about as much as a dozen interpreted instructions. For a skipped action
+the rule must return (0.0, False) and change nothing, in every state a run can reach; the
+reference interpreter always calls the rule, so the differential tests check the declaration.
+
 `done=True` ends the episode with reason TASK_DONE; the reward of that step counts and later
 rewards are never collected. The return is the sum of the step rewards, accumulated left to
 right in float64. For a composed program the task state, the world and the return carry over
@@ -39,7 +45,10 @@ from numba.experimental.function_type import _get_jit_address, _get_wrapper_addr
 
 from karel_lang.errors import KarelValueError
 
-__all__ = ["NO_TASK", "STEP_SIGNATURE", "STEP_TYPE", "TaskHook"]
+__all__ = ["ALL_ACTIONS", "NO_TASK", "STEP_SIGNATURE", "STEP_TYPE", "TaskHook"]
+
+ALL_ACTIONS: tuple[int, ...] = (0, 1, 2, 3, 4)
+"""Every world action index (0 move, 1 turnLeft, 2 turnRight, 3 pickMarker, 4 putMarker)."""
 
 STEP_SIGNATURE = types.Tuple((types.float64, types.boolean))(
     types.Array(types.boolean, 2, "C"),
@@ -72,6 +81,10 @@ class TaskHook:
     """Whether `step` may change marker counts. The WHILE repeat detector keeps an incremental
     hash of the markers; when this is True it rehashes after the task's changes, so set it to
     False only for a task that never writes `markers`."""
+    step_actions: tuple[int, ...] = ALL_ACTIONS
+    """The action indices after which the compiled core calls `step` (default: all). For any
+    other action `step` must return (0.0, False) and change nothing in every state a run can
+    reach, so skipping the call changes no result; see the module docstring."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.step, numba.core.registry.CPUDispatcher):
@@ -79,6 +92,23 @@ class TaskHook:
                 f"TaskHook {self.name!r}: step must be a numba.njit function (a CPUDispatcher), "
                 f"got {type(self.step).__name__}; decorate it with @numba.njit(cache=True)"
             )
+        actions = self.step_actions
+        if not isinstance(actions, (tuple, list, frozenset, set)) or not all(
+            type(a) is int and 0 <= a <= 4 for a in actions
+        ):
+            raise KarelValueError(
+                f"TaskHook {self.name!r}: step_actions must be action indices 0..4 (0 move, "
+                f"1 turnLeft, 2 turnRight, 3 pickMarker, 4 putMarker), got {actions!r}"
+            )
+        object.__setattr__(self, "step_actions", tuple(sorted(set(actions))))
+
+    @property
+    def action_mask(self) -> int:
+        """`step_actions` as a bit mask (bit i set: call `step` after action i)."""
+        mask = 0
+        for action in self.step_actions:
+            mask |= 1 << action
+        return mask
 
     def addresses(self) -> tuple[int, int]:
         """The machine addresses the compiled core calls `step` through.
@@ -124,5 +154,5 @@ def _no_task_step(walls, markers, agent, tstate, params, action):
     return 0.0, False
 
 
-NO_TASK = TaskHook(_no_task_step, name="none", mutates_markers=False)
+NO_TASK = TaskHook(_no_task_step, name="none", mutates_markers=False, step_actions=())
 """The hook for running without a task: every step rewards 0 and the episode never ends early."""

@@ -127,6 +127,33 @@ def _no_params(values: Mapping[str, Any]) -> np.ndarray:
     return np.zeros(0, np.int64)
 
 
+# Which actions a step rule reacts to (`TaskHook.step_actions`), as a function of the task's
+# parameter values. The core skips the rule after any other action, so a rule listed here must
+# return (0.0, False) and change nothing after the others, in every reachable state.
+StepActions = Callable[[Mapping[str, Any]], tuple[int, ...]]
+ALL_ACTIONS = (0, 1, 2, 3, 4)
+
+
+def _on(*actions: int) -> StepActions:
+    def build(values: Mapping[str, Any]) -> tuple[int, ...]:
+        return actions
+
+    return build
+
+
+_EVERY_ACTION = _on(*ALL_ACTIONS)
+_MOVES = _on(0)  # rules of the agent's cell: nothing else moves it
+_MARKER_ACTIONS = _on(3, 4)  # rules of the marker grid: only pick and put change it
+
+
+def _snake_actions(values: Mapping[str, Any]) -> tuple[int, ...]:
+    # LLM-GS's fixed Snake never puts food on the head and only a move changes the head, so a
+    # turn, pick or put finds nothing to eat, no collision and no body change. The reference's
+    # food test ignores the head unless it faces East, so food can appear under the head and
+    # the next action of any kind eats it.
+    return ALL_ACTIONS if values["reference_bugs"] else (0,)
+
+
 def _flags(*names: str) -> RuleParams:
     def build(values: Mapping[str, Any]) -> np.ndarray:
         return np.array([int(values[name]) for name in names], np.int64)
@@ -155,6 +182,8 @@ class TaskSpec:
     # Whether the step rule writes marker counts (the interpreter's loop detector then
     # rehashes the grid after each step).
     mutates_markers: bool = False
+    # The actions after which the rule must run (see StepActions); default all of them.
+    step_actions: StepActions = _EVERY_ACTION
 
     @property
     def suite_spec(self) -> SuiteSpec:
@@ -192,11 +221,12 @@ TASKS: tuple[TaskSpec, ...] = (
     # ------------------------------------------------------------------------------- hprl
     TaskSpec(
         "StairClimber", _H, "+1 the first time the agent stands on the marker up the stairs",
-        hprl.stair_climber, hprl.step_reach_marker, 1, _grid(8, 8),
+        hprl.stair_climber, hprl.step_reach_marker, 1, _grid(8, 8), step_actions=_MOVES,
     ),
     TaskSpec(
         "FourCorners", _H, "a marker in each corner; a marker elsewhere ends with no gain",
         hprl.four_corner, hprl.step_four_corner, 1, _grid(8, 8),
+        step_actions=_MARKER_ACTIONS,
     ),
     TaskSpec(
         "TopOff", _H, "put a marker on every marked bottom cell, none elsewhere, end at the "
@@ -213,19 +243,21 @@ TASKS: tuple[TaskSpec, ...] = (
     ),
     TaskSpec(
         "Maze", _H, "+1 on reaching the marker of a DFS maze",
-        hprl.maze, hprl.step_reach_marker, 1, _grid(8, 8),
+        hprl.maze, hprl.step_reach_marker, 1, _grid(8, 8), step_actions=_MOVES,
     ),
     TaskSpec(
         "CleanHouse", _H, "pick the 10 garbage markers of the 14x22 apartment",
         hprl.clean_house, hprl.step_clean_house, 1, fixed_grid=(14, 22),
+        step_actions=_MARKER_ACTIONS,
     ),
     TaskSpec(
         "Harvester", _H, "pick the marker on every interior cell",
-        hprl.harvester, hprl.step_harvester, 1, _grid(8, 8),
+        hprl.harvester, hprl.step_harvester, 1, _grid(8, 8), step_actions=_MARKER_ACTIONS,
     ),
     TaskSpec(
         "DoorKey", _H, "pick the key (opens the door), then top off the target marker",
         hprl.door_key, hprl.step_door_key, 2, fixed_grid=(8, 8),
+        step_actions=_MARKER_ACTIONS,
     ),
     TaskSpec(
         "OneStroke", _H, "visit every cell once; the cells left become walls",
@@ -233,7 +265,7 @@ TASKS: tuple[TaskSpec, ...] = (
     ),
     TaskSpec(
         "Seeder", _H, "put exactly one marker on every interior cell",
-        hprl.seeder, hprl.step_seeder, 2, _grid(8, 8),
+        hprl.seeder, hprl.step_seeder, 2, _grid(8, 8), step_actions=_MARKER_ACTIONS,
     ),
     TaskSpec(
         "Snake", _H, "eat the food (1 marker) and grow; the body (2 markers) is deadly",
@@ -242,35 +274,39 @@ TASKS: tuple[TaskSpec, ...] = (
         lambda values: hprl.snake_params(int(values["foods"])),
         fixed_grid=(8, 8),
         mutates_markers=True,
+        step_actions=_MOVES,
     ),
     # ------------------------------------------------------------------------------ lelis
     TaskSpec(
         "StairClimber", _L, "+1 on the marker, -1 off the staircase (sparse)",
         lelis.stair_climber, lelis.step_stair_climber, 10, _grid(12, 12),
+        step_actions=_MOVES,
     ),
     TaskSpec(
         "FourCorners", _L, "a marker in each corner; -1 for a marker elsewhere",
         lelis.four_corners, lelis.step_four_corners, 10, _grid(12, 12),
+        step_actions=_MARKER_ACTIONS,
     ),
     TaskSpec(
         "TopOff", _L, "top off every marked bottom cell to 2; -1 for emptying or misplacing",
-        lelis.top_off, lelis.step_top_off, 10, _grid(12, 12),
+        lelis.top_off, lelis.step_top_off, 10, _grid(12, 12), step_actions=_MARKER_ACTIONS,
     ),
     TaskSpec(
         "Maze", _L, "+1 on reaching the marker of a DFS maze (sparse)",
-        lelis.maze, lelis.step_maze, 10, _grid(12, 12),
+        lelis.maze, lelis.step_maze, 10, _grid(12, 12), step_actions=_MOVES,
     ),
     TaskSpec(
         "CleanHouse", _L, "pick the 11 markers of the 14x22 apartment; -1 for a put",
         lelis.clean_house, lelis.step_harvester, 10, fixed_grid=(14, 22),
+        step_actions=_MARKER_ACTIONS,
     ),
     TaskSpec(
         "Harvester", _L, "pick every marker; -1 for a put",
-        lelis.harvester, lelis.step_harvester, 10, _grid(8, 8),
+        lelis.harvester, lelis.step_harvester, 10, _grid(8, 8), step_actions=_MARKER_ACTIONS,
     ),
     TaskSpec(
         "DoorKey", _L, "pick the key (+0.5, opens the door), top off the target (+0.5)",
-        lelis.door_key, lelis.step_door_key, 10, _grid(8, 8),
+        lelis.door_key, lelis.step_door_key, 10, _grid(8, 8), step_actions=_MARKER_ACTIONS,
     ),
     TaskSpec(
         "OneStroke", _L, "+1/35 per cell left (it becomes a wall)",
@@ -281,12 +317,13 @@ TASKS: tuple[TaskSpec, ...] = (
                   "off: LLM-GS's fix, 1/(cells-1), so 1.0 is reachable"),
         ),
         _flags("reference_count"),
+        step_actions=_MOVES,
         max_return=lambda v: 1.0 if not v["reference_count"] else
         ((v["height"] - 2) * (v["width"] - 2) - 1) / ((v["height"] - 2) * (v["width"] - 2)),
     ),
     TaskSpec(
         "Seeder", _L, "exactly one marker on every interior cell; -1 for a second one",
-        lelis.seeder, lelis.step_seeder, 10, _grid(8, 8),
+        lelis.seeder, lelis.step_seeder, 10, _grid(8, 8), step_actions=_MARKER_ACTIONS,
     ),
     TaskSpec(
         "Snake", _L, "+1/20 per food eaten (the body grows); -1 for moving into the body",
@@ -301,6 +338,7 @@ TASKS: tuple[TaskSpec, ...] = (
         ),
         lambda v: np.array([int(v["reference_bugs"]), int(v["foods"]), 10], np.int64),
         mutates_markers=True,
+        step_actions=_snake_actions,
     ),
 )  # fmt: skip
 
@@ -397,6 +435,11 @@ class Task:
     @property
     def semantics(self) -> Semantics:
         return self.spec.semantics
+
+    @property
+    def step_actions(self) -> tuple[int, ...]:
+        """The actions after which the step rule must run (the interpreter skips the rest)."""
+        return tuple(self.spec.step_actions(self.params))
 
     @property
     def max_return(self) -> float:
