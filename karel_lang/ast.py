@@ -279,9 +279,9 @@ def _node_hash(node: Node) -> int:
     neighbour built by replacing one subtree shares every other node with its parent program,
     so hashing it costs only the new nodes. Uncached descendants are found with an explicit
     stack and hashed children-first, so the hash of a node's fields (its class, its kind or
-    count, the tuple of its children) only ever reads cached child hashes. Equal nodes get
-    equal hashes: the value depends on the class and field values only. Stable within a
-    process (enum members and classes hash by identity/name there), never across processes.
+    count, its children's hashes) only ever reads cached child hashes. Equal nodes get equal
+    hashes: the value depends on the class and field values only. Stable within a process
+    (classes hash by identity there), never across processes.
     """
     cached = node._hash
     if cached is not None:
@@ -293,17 +293,37 @@ def _node_hash(node: Node) -> int:
         order.append(current)
         for name in current.child_fields:
             value = getattr(current, name)
-            if isinstance(value, tuple):
-                pending.extend(kid for kid in value if kid._hash is None)
+            if type(value) is tuple:
+                for kid in value:
+                    if kid._hash is None:
+                        pending.append(kid)
             elif value._hash is None:
                 pending.append(value)
     # `order` lists every node before its descendants, so reversed it is children-first.
     for current in reversed(order):
         if current._hash is None:
-            cls = type(current)
-            value = hash((cls, *(getattr(current, name) for name in _init_fields(cls))))
-            object.__setattr__(current, "_hash", value)
+            object.__setattr__(current, "_hash", _own_hash(current))
     return node._hash  # type: ignore[return-value]
+
+
+def _own_hash(node: Node) -> int:
+    """Hash of a node whose children carry their hashes: its class and field values, with
+    children as their cached hashes and enum members as their value strings (reading the
+    ints directly skips a Python-level `__hash__` call per child, and an Enum hashes in Python
+    code too)."""
+    cls = type(node)
+    parts: list[object] = [cls]
+    for name in _init_fields(cls):
+        value = getattr(node, name)
+        if type(value) is tuple:  # a body (or a composed program's programs)
+            parts.append(tuple([kid._hash for kid in value]))
+        elif isinstance(value, Node):
+            parts.append(value._hash)
+        elif isinstance(value, enum.Enum):
+            parts.append(value._value_)
+        else:
+            parts.append(value)
+    return hash(tuple(parts))
 
 
 # Make sure every subclass declares its node-valued fields; a typo here would silently hide

@@ -16,13 +16,13 @@ each metric is restated here on tuples, with the reference's definition next to 
 - **node count** is the reference's `get_size`: one per statement, condition, `not` and repeat
   count; the program node and the sequence (`Concatenate`) nodes count 0.
 
-All of them are computed in one iterative pass (`measure`), so programs nested thousands of
-levels deep are fine.
+All of them are computed in one iterative pass (`measure`, an explicit-stack walk specialised to
+the node kinds), so programs nested thousands of levels deep are fine.
 """
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 from karel_lang.ast import (
     Action,
@@ -37,7 +37,6 @@ from karel_lang.ast import (
     While,
 )
 from karel_lang.errors import KarelValueError
-from karel_lang.visitor import Visitor
 
 __all__ = [
     "ProgramMetrics",
@@ -62,101 +61,94 @@ class ProgramMetrics(NamedTuple):
     """Statements in the longest body (the reference's `get_max_sequence`); at least 1."""
 
 
-# Tokens that each node kind adds around its children: `WHILE c( c) w( w)`,
-# `REPEAT R=n r( r)`, `IF c( c) i( i)`, `IFELSE c( c) i( i) ELSE e( e)`, `not c( c)`,
-# `DEF run m( m)`.
-_WHILE_TOKENS = 5
-_REPEAT_TOKENS = 4
-_IF_TOKENS = 5
-_IFELSE_TOKENS = 8
-_NOT_TOKENS = 3
-_PROGRAM_TOKENS = 4
+# Tokens and nodes that each node kind adds around its children: `WHILE c( c) w( w)`,
+# `REPEAT R=n r( r)` (the count is a node of its own in the reference, a `ConstInt`),
+# `IF c( c) i( i)`, `IFELSE c( c) i( i) ELSE e( e)`, `DEF run m( m)` (the program node counts
+# no node); `not c( c)` adds 3 tokens and 1 node to its perception.
+_EXTRA = {
+    While: (5, 1),
+    Repeat: (4, 2),
+    If: (5, 1),
+    IfElse: (8, 1),
+    Program: (4, 0),
+}
 
 # Actions and perceptions alike: one token, one node, no nesting, a "sequence" of 1.
 _LEAF = ProgramMetrics(1, 1, 0, 1)
+_NOT = ProgramMetrics(4, 2, 0, 1)
 
 
-def _body(parts: tuple[ProgramMetrics, ...]) -> tuple[int, int, int, int]:
-    """Totals of a body: tokens, nodes, deepest nesting, longest sequence (itself included)."""
-    tokens = nodes = nesting = 0
-    longest = len(parts)
-    for part in parts:
-        tokens += part.tokens
-        nodes += part.nodes
-        if part.depth > nesting:
-            nesting = part.depth
-        if part.longest_sequence > longest:
-            longest = part.longest_sequence
-    return tokens, nodes, nesting, longest
+def _statements(node: Node) -> tuple:
+    """The statements of a node's bodies, in order (both IFELSE branches)."""
+    if type(node) is IfElse:
+        return node.then_body + node.else_body
+    return node.body  # type: ignore[attr-defined]
 
 
-class _Measure(Visitor[ProgramMetrics]):
-    """Computes `ProgramMetrics` bottom-up for every node kind."""
+def _longest_body(node: Node) -> int:
+    if type(node) is IfElse:
+        return max(len(node.then_body), len(node.else_body))
+    return len(node.body)  # type: ignore[attr-defined]
 
-    def visit_Action(self, node: Action) -> ProgramMetrics:
-        return _LEAF
 
-    def visit_Perception(self, node: Perception) -> ProgramMetrics:
-        return _LEAF
+def _own_counts(node: Node) -> tuple[int, int]:
+    """Tokens and nodes of a node itself plus its condition (its bodies come separately)."""
+    tokens, nodes = _EXTRA[type(node)]
+    cond = getattr(node, "cond", None)
+    if cond is not None:
+        if type(cond) is Not:
+            tokens += 4
+            nodes += 2
+        else:
+            tokens += 1
+            nodes += 1
+    return tokens, nodes
 
-    def visit_Not(self, node: Not, perception: ProgramMetrics) -> ProgramMetrics:
-        return ProgramMetrics(_NOT_TOKENS + perception.tokens, 1 + perception.nodes, 0, 1)
 
-    def _guarded(
-        self,
-        extra_tokens: int,
-        cond: ProgramMetrics,
-        bodies: tuple[tuple[ProgramMetrics, ...], ...],
-    ) -> ProgramMetrics:
-        tokens, nodes, nesting, longest = extra_tokens + cond.tokens, 1 + cond.nodes, 0, 1
-        for body in bodies:
-            b_tokens, b_nodes, b_nesting, b_longest = _body(body)
-            tokens += b_tokens
-            nodes += b_nodes
-            nesting = max(nesting, b_nesting)
-            longest = max(longest, b_longest)
-        return ProgramMetrics(tokens, nodes, 1 + nesting, longest)
+def _measure_tree(root: Node) -> ProgramMetrics:
+    """The metrics of a program or a compound statement, in one explicit-stack pass.
 
-    def visit_While(
-        self, node: While, cond: ProgramMetrics, body: tuple[ProgramMetrics, ...]
-    ) -> ProgramMetrics:
-        return self._guarded(_WHILE_TOKENS, cond, (body,))
-
-    def visit_If(
-        self, node: If, cond: ProgramMetrics, body: tuple[ProgramMetrics, ...]
-    ) -> ProgramMetrics:
-        return self._guarded(_IF_TOKENS, cond, (body,))
-
-    def visit_IfElse(
-        self,
-        node: IfElse,
-        cond: ProgramMetrics,
-        then_body: tuple[ProgramMetrics, ...],
-        else_body: tuple[ProgramMetrics, ...],
-    ) -> ProgramMetrics:
-        return self._guarded(_IFELSE_TOKENS, cond, (then_body, else_body))
-
-    def visit_Repeat(self, node: Repeat, body: tuple[ProgramMetrics, ...]) -> ProgramMetrics:
-        tokens, nodes, nesting, longest = _body(body)
-        # The count is a node of its own in the reference (a `ConstInt`), hence 2 + ...
-        return ProgramMetrics(_REPEAT_TOKENS + tokens, 2 + nodes, 1 + nesting, longest)
-
-    def visit_Program(self, node: Program, body: tuple[ProgramMetrics, ...]) -> ProgramMetrics:
-        tokens, nodes, nesting, longest = _body(body)
-        return ProgramMetrics(_PROGRAM_TOKENS + tokens, nodes, 1 + nesting, longest)
-
-    def visit_ComposedProgram(
-        self, node: ComposedProgram, programs: tuple[ProgramMetrics, ...]
-    ) -> ProgramMetrics:
-        return ProgramMetrics(
-            sum(p.tokens for p in programs),
-            sum(p.nodes for p in programs),
-            max(p.depth for p in programs),
-            max(p.longest_sequence for p in programs),
-        )
-
-    def generic_visit(self, node: Node, *fields: Any) -> ProgramMetrics:
-        raise TypeError(f"measure() has no rule for {type(node).__name__}")
+    Specialised to the node kinds (this runs for every fresh subtree a program search draws,
+    where the generic `Visitor` costs several times more): the current node's running totals
+    live in local variables, and descending into a compound child saves them on the stack.
+    Every metric is a sum or a maximum over the children, so children are folded into their
+    parent as they complete. Conditions, `not` and actions never need a stack frame.
+    """
+    saved: list[tuple[Node, tuple, int, int, int, int, int]] = []
+    node = root
+    children = _statements(node)
+    index = 0
+    tokens, nodes = _own_counts(node)
+    nesting = 0  # deepest child
+    longest = _longest_body(node)
+    while True:
+        if index < len(children):
+            child = children[index]
+            index += 1
+            if type(child) is Action:
+                tokens += 1
+                nodes += 1
+                continue
+            saved.append((node, children, index, tokens, nodes, nesting, longest))
+            node = child
+            children = _statements(node)
+            index = 0
+            tokens, nodes = _own_counts(node)
+            nesting = 0
+            longest = _longest_body(node)
+            continue
+        # Every control structure and the program node nest one level; the body is counted.
+        depth = nesting + 1
+        if not saved:
+            return ProgramMetrics(tokens, nodes, depth, longest)
+        child_tokens, child_nodes, child_longest = tokens, nodes, longest
+        node, children, index, tokens, nodes, nesting, longest = saved.pop()
+        tokens += child_tokens
+        nodes += child_nodes
+        if depth > nesting:
+            nesting = depth
+        if child_longest > longest:
+            longest = child_longest
 
 
 def measure(node: Node) -> ProgramMetrics:
@@ -165,11 +157,24 @@ def measure(node: Node) -> ProgramMetrics:
     For example `measure(parse("DEF run m( WHILE c( frontIsClear c) w( move turnLeft w) m)"))`
     is `ProgramMetrics(tokens=12, nodes=4, depth=2, longest_sequence=2)`.
     """
-    if not isinstance(node, Node):
-        raise KarelValueError(
-            f"metrics take an AST node, got {type(node).__name__}; parse program text first"
+    cls = type(node)
+    if cls is Action or cls is Perception:
+        return _LEAF
+    if cls is Not:
+        return _NOT
+    if cls in _EXTRA:
+        return _measure_tree(node)
+    if cls is ComposedProgram:
+        parts = [_measure_tree(program) for program in node.programs]  # type: ignore[attr-defined]
+        return ProgramMetrics(
+            sum(p.tokens for p in parts),
+            sum(p.nodes for p in parts),
+            max(p.depth for p in parts),
+            max(p.longest_sequence for p in parts),
         )
-    return _Measure().visit(node)
+    if isinstance(node, Node):
+        raise TypeError(f"measure() has no rule for {cls.__name__}")
+    raise KarelValueError(f"metrics take an AST node, got {cls.__name__}; parse program text first")
 
 
 def token_count(node: Node) -> int:
