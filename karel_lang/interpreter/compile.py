@@ -166,123 +166,87 @@ def _cond_head(cond: Perception | Not, jump: int) -> bytes:
     return prefix + (_JUMPS[jump] if jump < 1024 else _JUMP(jump))
 
 
-# The emitters below return a node's fragment, or None after pushing the body statements that
-# `memo` lacks onto `stack` (`_fragment` emits those first and then retries the node).
+def _statements(node: Node) -> tuple:
+    """The statements of a node's bodies, in order (an IFELSE's then-body, then else-body)."""
+    if type(node) is IfElse:
+        return node.then_body + node.else_body
+    return node.body  # type: ignore[attr-defined]
 
 
-def _body(body: tuple, memo: _Memo, stack: list[Node]) -> _Fragment | None:
-    """The joined code of a body, or None (its missing statements pushed)."""
-    if len(body) == 1:
-        stmt = body[0]
-        if type(stmt) is Action:
-            return _ACTION_CODE[stmt.kind._value_], 0, 0
-        found = memo.get(stmt)
-        if found is None:
-            stack.append(stmt)
-        return found
-    parts = []
-    n_while = n_repeat = 0
-    missing = False
-    for stmt in body:
-        if type(stmt) is Action:
-            parts.append(_ACTION_CODE[stmt.kind._value_])
-            continue
-        found = memo.get(stmt)
-        if found is None:
-            stack.append(stmt)
-            missing = True
-        else:
-            parts.append(found[0])
-            n_while += found[1]
-            n_repeat += found[2]
-    if missing:
-        return None
-    return b"".join(parts), n_while, n_repeat
-
-
-def _emit_if(node: If, memo: _Memo, stack: list[Node]) -> _Fragment | None:
-    body = _body(node.body, memo, stack)
-    if body is None:
-        return None
-    code, n_while, n_repeat = body
-    return _cond_head(node.cond, len(code) // _BYTES + 1) + code, n_while, n_repeat
-
-
-def _emit_ifelse(node: IfElse, memo: _Memo, stack: list[Node]) -> _Fragment | None:
-    then_body = _body(node.then_body, memo, stack)
-    else_body = _body(node.else_body, memo, stack)
-    if then_body is None or else_body is None:
-        return None
-    then_code, then_while, then_repeat = then_body
-    else_code, else_while, else_repeat = else_body
-    head = _cond_head(node.cond, len(then_code) // _BYTES + 2)
-    jump = _pack(OP_JUMP, 0, 0, len(else_code) // _BYTES + 1)
-    code = b"".join((head, then_code, jump, else_code))
-    return code, then_while + else_while, then_repeat + else_repeat
-
-
-def _emit_while(node: While, memo: _Memo, stack: list[Node]) -> _Fragment | None:
-    body = _body(node.body, memo, stack)
-    if body is None:
-        return None
-    code, n_while, n_repeat = body
+def _wrap(node: Node, parts: list[bytes], n_while: int, n_repeat: int) -> _Fragment:
+    """The fragment of `node` from its body statements' code (`parts`, one per statement)."""
+    cls = type(node)
+    if cls is IfElse:
+        split = len(node.then_body)  # type: ignore[attr-defined]
+        then_code = b"".join(parts[:split])
+        else_code = b"".join(parts[split:])
+        head = _cond_head(node.cond, len(then_code) // _BYTES + 2)  # type: ignore[attr-defined]
+        jump = _pack(OP_JUMP, 0, 0, len(else_code) // _BYTES + 1)
+        return b"".join((head, then_code, jump, else_code)), n_while, n_repeat
+    code = b"".join(parts)
     size = len(code) // _BYTES
-    back = _pack(OP_JUMP, 0, 0, -(size + 2))
-    code = b"".join((_cond_head(node.cond, size + 3), _LOOP_CODE, code, back))
-    return code, n_while + 1, n_repeat
-
-
-def _emit_repeat(node: Repeat, memo: _Memo, stack: list[Node]) -> _Fragment | None:
-    body = _body(node.body, memo, stack)
-    if body is None:
-        return None
-    code, n_while, n_repeat = body
-    size = len(code) // _BYTES
-    head = _pack(OP_RINIT, 0, node.count, 0) + _pack(OP_RNEXT, 0, 0, size + 2)
-    back = _pack(OP_JUMP, 0, 0, -(size + 1))
-    return b"".join((head, code, back)), n_while, n_repeat + 1
-
-
-def _emit_program(node: Program, memo: _Memo, stack: list[Node]) -> _Fragment | None:
-    body = _body(node.body, memo, stack)
-    if body is None:
-        return None
-    code, n_while, n_repeat = body
-    return code + _END_CODE, n_while, n_repeat
-
-
-_EMITTERS = {
-    If: _emit_if,
-    IfElse: _emit_ifelse,
-    While: _emit_while,
-    Repeat: _emit_repeat,
-    Program: _emit_program,
-}
+    if cls is If:
+        return _cond_head(node.cond, size + 1) + code, n_while, n_repeat  # type: ignore[attr-defined]
+    if cls is While:
+        head = _cond_head(node.cond, size + 3)  # type: ignore[attr-defined]
+        back = _pack(OP_JUMP, 0, 0, -(size + 2))
+        return b"".join((head, _LOOP_CODE, code, back)), n_while + 1, n_repeat
+    if cls is Repeat:
+        count = node.count  # type: ignore[attr-defined]
+        head = _pack(OP_RINIT, 0, count, 0) + _pack(OP_RNEXT, 0, 0, size + 2)
+        back = _pack(OP_JUMP, 0, 0, -(size + 1))
+        return b"".join((head, code, back)), n_while, n_repeat + 1
+    return code + _END_CODE, n_while, n_repeat  # Program
 
 
 def _fragment(root: Program, memo: _Memo) -> _Fragment:
-    """The fragment of `root`, emitting what `memo` lacks children-first (explicit stack).
+    """The fragment of `root`, emitting (children first) every statement `memo` lacks.
 
-    A node stays on the stack until its emitter finds every body statement in `memo`; the
-    statements it lacks are pushed above it and emitted first. So each missing node is emitted
-    once, plus one partial attempt for a node whose children had to be emitted first.
+    One explicit-stack pass specialised to the node kinds: the node being emitted keeps its
+    statements' code and loop counts in local variables; a compound statement missing from
+    `memo` saves them on the stack, is emitted, stored in `memo`, and appended to its parent.
     """
+    if type(root) is not Program:
+        raise KarelValueError(
+            f"cannot compile a {type(root).__name__} node; pass a Program or ComposedProgram"
+        )
     found = memo.get(root)
     if found is not None:
         return found
-    stack: list[Node] = [root]
-    while stack:
-        node = stack[-1]
-        emit = _EMITTERS.get(type(node))
-        if emit is None:
-            raise KarelValueError(
-                f"cannot compile a {type(node).__name__} node; pass a Program or ComposedProgram"
-            )
-        fragment = emit(node, memo, stack)  # type: ignore[operator]
-        if fragment is not None:  # nothing was pushed: `node` is still on top
-            stack.pop()
-            memo[node] = fragment
-    return memo.get(root)  # type: ignore[return-value]
+    saved: list[tuple[Node, tuple, int, list[bytes], int, int]] = []
+    node: Node = root
+    stmts = node.body
+    index = 0
+    parts: list[bytes] = []
+    n_while = n_repeat = 0
+    while True:
+        if index < len(stmts):
+            stmt = stmts[index]
+            index += 1
+            if type(stmt) is Action:
+                parts.append(_ACTION_CODE[stmt.kind._value_])
+                continue
+            found = memo.get(stmt)
+            if found is not None:
+                parts.append(found[0])
+                n_while += found[1]
+                n_repeat += found[2]
+                continue
+            saved.append((node, stmts, index, parts, n_while, n_repeat))
+            node = stmt
+            stmts = _statements(node)
+            index = 0
+            parts = []
+            n_while = n_repeat = 0
+            continue
+        fragment = _wrap(node, parts, n_while, n_repeat)
+        memo[node] = fragment
+        if not saved:
+            return fragment
+        node, stmts, index, parts, n_while, n_repeat = saved.pop()
+        parts.append(fragment[0])
+        n_while += fragment[1]
+        n_repeat += fragment[2]
 
 
 def compile_program(program: Program | ComposedProgram) -> CompiledProgram:

@@ -103,24 +103,27 @@ def clean_house_candidates() -> list[tuple[int, int]]:
     return sorted(found - _CLEAN_HOUSE_EXCLUDED)
 
 
+# The grid scans below run after every pickMarker/putMarker of a search, so they loop over the
+# grid as one flat run (the arrays are C-contiguous): the compiler vectorises that, while rows
+# as short as 8-22 cells leave most of a vector unused (2.5x slower on the 14x22 CleanHouse).
+
+
 @njit(cache=True)
 def total_markers(markers: np.ndarray) -> int:
     """The number of markers on the grid (the reference's `markers_grid.sum()`)."""
+    flat = markers.reshape(markers.size)
     total = 0
-    height, width = markers.shape
-    for r in range(height):
-        for c in range(width):
-            total += markers[r, c]
+    for i in range(flat.shape[0]):
+        total += flat[i]
     return total
 
 
 @njit(cache=True)
 def count_nonzero_cells(markers: np.ndarray) -> int:
     """The number of cells holding at least one marker (HPRL's one-hot `sum(s[:, :, 6:])`)."""
+    flat = markers.reshape(markers.size)
     total = 0
-    height, width = markers.shape
-    for r in range(height):
-        for c in range(width):
-            if markers[r, c] > 0:
-                total += 1
+    for i in range(flat.shape[0]):
+        if flat[i] > 0:
+            total += 1
     return total

@@ -360,14 +360,14 @@ def step_seeder(walls, markers, agent, tstate, params, action):
     if action < 3:
         return 0.0, False
     height, width = markers.shape
+    flat = markers.reshape(markers.size)  # one flat run: vectorised (see total_markers)
     singles = 0
     doubles = 0
-    for r in range(height):
-        for c in range(width):
-            if markers[r, c] == 1:
-                singles += 1
-            elif markers[r, c] >= 2:
-                doubles += 1
+    for i in range(flat.shape[0]):
+        if flat[i] == 1:
+            singles += 1
+        elif flat[i] >= 2:
+            doubles += 1
     cells = (height - 2) * (width - 2)
     reward = singles / float(cells) - tstate[0] / float(cells)
     tstate[0] = singles

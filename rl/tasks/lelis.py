@@ -473,14 +473,14 @@ def step_seeder(walls, markers, agent, tstate, params, action):
     if action < 3:
         return 0.0, False
     height, width = markers.shape
+    flat = markers.reshape(markers.size)  # one flat run: vectorised (see total_markers)
     count = 0
     doubled = False
-    for r in range(height):
-        for c in range(width):
-            value = markers[r, c]
-            count += value
-            if value > 1:
-                doubled = True
+    for i in range(flat.shape[0]):
+        value = flat[i]
+        count += value
+        if value > 1:
+            doubled = True
     cells = (height - 2) * (width - 2)
     reward = (count - tstate[0]) / cells
     done = False
