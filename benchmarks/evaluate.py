@@ -16,8 +16,15 @@ the unit a search's budget counts. Rows, per lelis task:
 
 Each figure is the median of --repeats measurements, single thread. The reference figures are
 issue 4's (the lelis reference implementation on this machine, one core): a range over the
-tasks per program. `x(max)` divides our figure by the top of that range — the conservative
-ratio the ≥ 100× target is checked against — and `x(min)` by its bottom.
+tasks per program (and a median for random programs). Per row, `x(max)` divides our figure by
+the top of that range and `x(min)` by its bottom. The summary compares rank for rank, since
+the issue gives no per-task reference figures: per program, our slowest task against the
+reference's slowest figure, our fastest against its fastest, and our median over the tasks
+against the reference's median where the issue gives one (random programs). The ≥ 100× target
+is checked on those ratios. (A program's cost depends on the task far more than on the
+implementation: `repeat-19` ends after a few calls on StairClimber and runs its 11,856 calls on
+Harvester, so our Harvester row against the reference's StairClimber-like top figure is not a
+like-for-like ratio.)
 """
 
 from __future__ import annotations
@@ -133,6 +140,62 @@ def print_table(rows: list[dict[str, object]]) -> None:
         )
 
 
+def rank_matched(rows: list[dict[str, object]]) -> list[dict[str, object]]:
+    """Per program: our slowest, median and fastest task next to the reference's figures."""
+    out = []
+    for program in [*PROGRAMS, "random"]:
+        rates = sorted(float(r["evals_per_s"]) for r in rows if r["program"] == program)
+        if not rates:
+            continue
+        low, high = REFERENCE[program]
+        slowest = next(
+            r["task"] for r in rows if r["program"] == program and r["evals_per_s"] == rates[0]
+        )
+        fastest = next(
+            r["task"] for r in rows if r["program"] == program and r["evals_per_s"] == rates[-1]
+        )
+        median = statistics.median(rates)
+        reference_median = REFERENCE_RANDOM_MEDIAN if program == "random" else None
+        ratios = [rates[0] / low, rates[-1] / high]
+        if reference_median is not None:
+            ratios.append(median / reference_median)
+        out.append(
+            {
+                "program": program,
+                "slowest_task": slowest,
+                "slowest": rates[0],
+                "median": median,
+                "fastest_task": fastest,
+                "fastest": rates[-1],
+                "reference_min": low,
+                "reference_max": high,
+                "reference_median": reference_median,
+                "slowest_ratio": rates[0] / low,
+                "fastest_ratio": rates[-1] / high,
+                "median_ratio": None if reference_median is None else median / reference_median,
+                "meets_target": min(ratios) >= TARGET,
+            }
+        )
+    return out
+
+
+def print_summary(summary: list[dict[str, object]]) -> None:
+    header = (
+        f"{'program':<13} {'slowest task (evals/s)':>28} {'/ref min':>9} "
+        f"{'fastest task (evals/s)':>28} {'/ref max':>9} {'median':>9} {'/ref median':>12}"
+    )
+    print(header)
+    print("-" * len(header))
+    for s in summary:
+        slow = f"{s['slowest_task']} {s['slowest']:,.0f}"
+        fast = f"{s['fastest_task']} {s['fastest']:,.0f}"
+        ratio = "-" if s["median_ratio"] is None else f"{s['median_ratio']:.0f}x"
+        print(
+            f"{s['program']:<13} {slow:>28} {s['slowest_ratio']:>8.0f}x {fast:>28} "
+            f"{s['fastest_ratio']:>8.0f}x {s['median']:>9,.0f} {ratio:>12}"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="measurements per row (median)")
@@ -149,14 +212,15 @@ def main(argv: list[str] | None = None) -> int:
     for task in tasks:
         rows.extend(task_rows(task, random_programs, args.repeats, args.min_time))
     print_table(rows)
+    summary = rank_matched(rows)
+    print()
+    print_summary(summary)
     worst = min(rows, key=lambda r: r["speedup_vs_max"])
-    random_rates = [r["evals_per_s"] for r in rows if r["program"] == "random"]
     print(
-        f"\nworst ratio {worst['speedup_vs_max']:.0f}x vs the reference's fastest task "
-        f"({worst['task']}, {worst['program']}); random programs: median "
-        f"{statistics.median(random_rates):,.0f} evals/s vs the reference's median "
-        f"{REFERENCE_RANDOM_MEDIAN}; target {TARGET:.0f}x: "
-        f"{'met' if all(r['meets_target'] for r in rows) else 'NOT met'} on every row"
+        f"\nrank-matched target {TARGET:.0f}x: "
+        f"{'met' if all(s['meets_target'] for s in summary) else 'NOT met'} for every program; "
+        f"per row against the reference's fastest figure the worst is "
+        f"{worst['speedup_vs_max']:.0f}x ({worst['task']}, {worst['program']})"
     )
     if args.json:
         payload = {
@@ -171,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
             "repeats": args.repeats,
             "min_time": args.min_time,
             "rows": rows,
+            "summary": summary,
         }
         Path(args.json).write_text(json.dumps(payload, indent=2) + "\n")
         print(f"wrote {args.json}")

@@ -243,7 +243,7 @@ def _execute(
     """Run the program on every world; return the mean return (left-to-right sum / worlds).
 
     Inputs (`*_in`, `params`, the code) are only read. `walls`, `markers`, `agent`, `tstate`
-    receive the final worlds; `counts[b]` = (actions, calls, termination, sub-programs
+    receive the final worlds; `counts[:, b]` = (actions, calls, termination, sub-programs
     started) and `returns[b]` the return of world b; `status` = (overflow, steps). Scratch:
     `counters` (one per instruction: REPEAT counters keyed by their RNEXT's position), the
     loop memory (`cell_keys`, `pool_key`, `pool` rows (position, row, col, direction,
@@ -495,10 +495,10 @@ def _execute(
         ag[0] = row
         ag[1] = col
         ag[2] = direction
-        counts[b, 0] = total_actions
-        counts[b, 1] = total_calls
-        counts[b, 2] = reason
-        counts[b, 3] = n_programs
+        counts[0, b] = total_actions
+        counts[1, b] = total_calls
+        counts[2, b] = reason
+        counts[3, b] = n_programs
         returns[b] = ret
         total += ret
     if record:
@@ -680,13 +680,15 @@ def run_batch(
     else:
         steps = 0
     counters = _counters(compiled.code.shape[0])
-    walls = np.empty_like(batch.walls)
-    markers = np.empty_like(batch.markers)
-    agent = np.empty_like(batch.agent)
-    final_tstate = np.empty_like(tstate)
-    counts = np.empty((n_worlds, 4), np.int64)
+    # The outputs (np.empty: `empty_like` goes through numpy's Python-level dispatch). Counts
+    # are (4, B) so that each counter is a contiguous row.
+    walls = np.empty(batch.walls.shape, np.bool_)
+    markers = np.empty(batch.markers.shape, np.int16)
+    agent = np.empty((n_worlds, 3), np.int64)
+    final_tstate = np.empty(tstate.shape, np.int64)
+    counts = np.empty((4, n_worlds), np.int64)
     returns = np.empty(n_worlds, np.float64)
-    status = np.zeros(2, np.int64)
+    status = np.empty(2, np.int64)
     while True:
         memory = _loop_memory(height * width, capacity) if detect else _NO_LOOP_MEMORY
         buffers = _trace_buffers(n_worlds, steps, height, width) if trace else _NO_TRACE
@@ -732,11 +734,11 @@ def run_batch(
         markers=markers,
         agent=agent,
         tstate=final_tstate,
-        actions=counts[:, 0],
-        calls=counts[:, 1],
-        reasons=counts[:, 2],
+        actions=counts[0],
+        calls=counts[1],
+        reasons=counts[2],
         returns=returns,
-        programs=counts[:, 3],
+        programs=counts[3],
         traces=traces,
     )
 
@@ -847,7 +849,7 @@ class BoundBatch:
             np.empty_like(batch.markers),
             np.empty_like(batch.agent),
             np.empty_like(tstate),
-            np.empty((n_worlds, 4), np.int64),
+            np.empty((4, n_worlds), np.int64),
             np.empty(n_worlds, np.float64),
         )
         self._status = np.zeros(2, np.int64)
