@@ -14,7 +14,8 @@ measurement repeats the call until --min-time seconds have passed. Rows:
   detector ends each run after one lap), and with the detector off plus a small task hook;
 - `short`: straight-line and REPEAT programs on 16 random 8×8 worlds (the evaluator's case);
 - `random-lelis`: --random-programs fresh programs of the lelis sampler on 16 random 8×8
-  worlds under lelis semantics, one call per program (the hill-climbing workload);
+  worlds under lelis semantics, one call per program (the hill-climbing workload); `[bound]`:
+  the same through `BoundBatch.mean_return`, the evaluator's path (mean return only);
 - `reference`: the reference interpreter on the while-heavy (detector off) and random rows.
 
 `--startup` also measures, in fresh processes, the first call with an empty numba cache
@@ -43,6 +44,7 @@ import numpy as np
 from karel_lang.ast import Program
 from karel_lang.interpreter import (
     NO_TASK,
+    BoundBatch,
     TaskHook,
     WorldBatch,
     compile_program,
@@ -163,6 +165,20 @@ def compiled_rows(repeats: int, min_time: float, seed: int, n_random: int) -> li
 
     seconds, actions = measure(call_all, repeats, min_time)
     rows.append(row("random-lelis", len(random8), "lelis", seconds / n_random, actions / n_random))
+
+    # The evaluator's path: the batch bound once, one mean return per program.
+    bound = BoundBatch(random8, lelis)
+    compiled = [compile_program(p) for p in programs]
+
+    def call_bound() -> int:
+        for program in compiled:
+            bound.mean_return(program)
+        return int(actions)
+
+    seconds, _ = measure(call_bound, repeats, min_time)
+    rows.append(
+        row("random-lelis [bound]", len(random8), "lelis", seconds / n_random, actions / n_random)
+    )
     return rows
 
 
