@@ -590,8 +590,11 @@ def _task_array(value: np.ndarray, ndim: int, what: str) -> np.ndarray:
     return array
 
 
-# The hook configuration arrays, per hook (TaskHook compares by identity).
+# The hook configuration arrays, per hook (TaskHook compares by identity), and writeable copies
+# of the packed semantics. Both kernel entries then pass `_execute` arrays of one numba type
+# (`BoundBatch`'s views of its table are writeable arrays), so it is compiled once, not twice.
 _HOOK_CONFIGS: dict[TaskHook, np.ndarray] = {}
+_PACKED: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
 
 def _hook_config(hook: TaskHook) -> np.ndarray:
@@ -602,9 +605,19 @@ def _hook_config(hook: TaskHook) -> np.ndarray:
             [c_address, jit_address, int(bool(hook.mutates_markers)), hook.action_mask],
             dtype=np.int64,
         )
-        config.flags.writeable = False
         _HOOK_CONFIGS[hook] = config
     return config
+
+
+def _packed(semantics: Semantics) -> np.ndarray:
+    """A writeable copy of `semantics.packed` (the kernel only reads it)."""
+    packed = semantics.packed
+    found = _PACKED.get(id(packed))
+    if found is None or found[0] is not packed:
+        if len(_PACKED) > 1024:
+            _PACKED.clear()
+        found = _PACKED[id(packed)] = (packed, packed.copy())
+    return found[1]
 
 
 class _EntryPoint:
@@ -612,9 +625,8 @@ class _EntryPoint:
 
     Calling it skips numba's typing of every argument (over a microsecond a call for 30). Safe
     because each caller always passes the same numba types: the program's read-only int
-    arrays, the read-only packed semantics and hook configuration, the WorldBatch's and the
-    task arrays' C-contiguous aligned writeable arrays (made so by np.require), and arrays the
-    module allocates itself.
+    arrays, the WorldBatch's and the task arrays' C-contiguous aligned writeable arrays (made
+    so by np.require), and arrays the module allocates itself.
     """
 
     def __init__(self, dispatcher: Any) -> None:
@@ -695,7 +707,7 @@ def run_batch(
         _call_kernel(
             compiled.code,
             compiled.starts,
-            semantics.packed,
+            _packed(semantics),
             hook_config,
             batch.walls,
             batch.markers,
@@ -866,7 +878,7 @@ class BoundBatch:
         self._counters = counters
         self._memory = memory
         arrays = (
-            self.semantics.packed,
+            _packed(self.semantics),
             self._hook_config,
             self.batch.walls,
             self.batch.markers,
