@@ -828,9 +828,10 @@ class BoundBatch:
     `mean_return(compiled)` runs a compiled program on every world and returns the mean return
     (summed left to right over the worlds, then divided by their number), exactly what
     `run_batch(...).returns` would give, at a fraction of the calling cost: the batch owns its
-    output and scratch arrays and hands the kernel one table of their addresses. The arrays it
-    was given (batch, tstate, params) must stay unchanged in shape; their contents may change
-    between calls. Not thread-safe (nor is anything that shares it; the kernel holds the GIL).
+    output and scratch arrays and hands the kernel one table of their addresses. Every call
+    reads the start states from the arrays it holds (`batch`, and `tstate` / `params` as
+    normalised to C-contiguous int64, possibly copies of the ones given), so those must not be
+    resized or replaced. Not thread-safe: its outputs are overwritten by every call.
     """
 
     def __init__(
