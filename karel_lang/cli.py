@@ -50,6 +50,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KarelError as error:
         print(f"karel {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader went away (e.g. `karel eval ... | head`): stop quietly, as Unix tools do.
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print(f"karel {args.command}: interrupted", file=sys.stderr)
         return 130
