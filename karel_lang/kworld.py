@@ -43,17 +43,16 @@ Malformed text raises `KarelWorldError` with `file:line:col` and a caret under t
 
 from __future__ import annotations
 
-import contextlib
 import difflib
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from karel_lang.errors import KarelError, KarelWorldError
+from karel_lang.fileio import atomic_write_text
 from karel_lang.world import MARKER_DTYPE, World
 
 __all__ = [
@@ -423,27 +422,4 @@ def save_kworld(world: World, path: str | os.PathLike[str], *, framed: bool = Tr
     A reader never sees a half-written file, and a failed write leaves any old file intact.
     Rows are framed by default so that editing the file cannot silently change the world.
     """
-    target = Path(os.fspath(path))
-    text = format_kworld(world, framed=framed)
-    directory = target.parent if str(target.parent) else Path(".")
-    try:
-        mode = target.stat().st_mode & 0o777
-    except OSError:
-        mode = 0o644
-    try:
-        fd, temp_name = tempfile.mkstemp(dir=directory, prefix=f".{target.name}.", suffix=".tmp")
-    except OSError as error:
-        raise KarelError(f"{target}: cannot write: {error.strerror}") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.chmod(temp_name, mode)
-        os.replace(temp_name, target)
-    except BaseException as error:
-        with contextlib.suppress(OSError):
-            os.unlink(temp_name)
-        if isinstance(error, OSError):
-            raise KarelError(f"{target}: cannot write: {error.strerror}") from None
-        raise
+    atomic_write_text(path, format_kworld(world, framed=framed))

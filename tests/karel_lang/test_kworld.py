@@ -178,8 +178,10 @@ def test_save_and_load_round_trip_atomically(tmp_path: Path) -> None:
 
 def test_failed_save_keeps_the_old_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     world = parse_kworld(">\n")
+    (tmp_path / "a-file").write_text("not a folder")
     with pytest.raises(KarelError, match="cannot write"):
-        save_kworld(world, tmp_path / "missing-folder" / "w.kworld")
+        save_kworld(world, tmp_path / "a-file" / "w.kworld")
+    (tmp_path / "a-file").unlink()
     target = tmp_path / "w.kworld"
     target.write_text("old")
 
