@@ -199,10 +199,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     seen: set[str] = set()
-    for name in sorted(STRATEGIES):
-        if name.startswith("test-"):
-            continue
-        strategy = STRATEGIES[name]
-        group = parser.add_argument_group(f"--method {name} options")
-        add_config_arguments(group, strategy.Config, seen=seen)
+    methods = [name for name in sorted(STRATEGIES) if not name.startswith("test-")]
+    for name in methods:
+        fields = set(STRATEGIES[name].Config.__dataclass_fields__)
+        sharing = [
+            other
+            for other in methods
+            if other != name and fields & set(STRATEGIES[other].Config.__dataclass_fields__)
+        ]
+        note = f"(some also apply to: {', '.join(sharing)})" if sharing else None
+        group = parser.add_argument_group(f"--method {name} options", note)
+        add_config_arguments(group, STRATEGIES[name].Config, seen=seen)
     parser.set_defaults(handler=_cmd_search)
