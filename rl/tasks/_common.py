@@ -7,11 +7,14 @@ compiled interpreter core in one call.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
 
+from karel_lang.errors import KarelValueError
 from karel_lang.world import World
 
 __all__ = [
@@ -23,6 +26,9 @@ __all__ = [
     "clean_house_candidates",
     "clean_house_walls",
     "count_nonzero_cells",
+    "empty_grids",
+    "grid_size",
+    "require",
     "total_markers",
 ]
 
@@ -127,3 +133,19 @@ def count_nonzero_cells(markers: np.ndarray) -> int:
         if flat[i] > 0:
             total += 1
     return total
+
+
+def grid_size(params: Mapping[str, Any]) -> tuple[int, int]:
+    """(height, width) from a task's parameters."""
+    return int(params["height"]), int(params["width"])
+
+
+def empty_grids(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Border walls and no markers: the start of most generators."""
+    return bordered_walls(height, width), np.zeros((height, width), dtype=np.int16)
+
+
+def require(condition: bool, message: str) -> None:
+    """Reject a parameter combination with a KarelValueError that says what is wrong."""
+    if not condition:
+        raise KarelValueError(message)

@@ -39,15 +39,16 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from karel_lang.errors import KarelValueError
 from rl.tasks._common import (
     CLEAN_HOUSE_AGENT,
     CLEAN_HOUSE_DUSTBIN,
     StartState,
-    bordered_walls,
     clean_house_candidates,
     clean_house_walls,
     count_nonzero_cells,
+    empty_grids,
+    grid_size,
+    require,
 )
 
 __all__ = [
@@ -77,19 +78,6 @@ __all__ = [
 NORTH, EAST, SOUTH, WEST = 0, 1, 2, 3
 
 
-def _size(params: Mapping[str, Any]) -> tuple[int, int]:
-    return int(params["height"]), int(params["width"])
-
-
-def _empty(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
-    return bordered_walls(height, width), np.zeros((height, width), dtype=np.int16)
-
-
-def _require(condition: bool, message: str) -> None:
-    if not condition:
-        raise KarelValueError(message)
-
-
 # --------------------------------------------------------------------------------------------
 # StairClimber and Maze: +1 on reaching the marker
 
@@ -100,10 +88,10 @@ def stair_climber(seed: int, params: Mapping[str, Any]) -> StartState:
     The agent takes the lower of two distinct stair indices, the marker the higher one, so the
     agent is below the marker. tstate: [marker_row, marker_col].
     """
-    height, width = _size(params)
-    _require(height == width and height >= 5, "StairClimber needs a square grid of at least 5x5")
+    height, width = grid_size(params)
+    require(height == width and height >= 5, "StairClimber needs a square grid of at least 5x5")
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     stair_cells: set[tuple[int, int]] = set()
     row, col = height - 1, 2
     while row > 0 and col < width:
@@ -127,8 +115,8 @@ def maze(seed: int, params: Mapping[str, Any]) -> StartState:
 
     tstate: [marker_row, marker_col].
     """
-    height, width = _size(params)
-    _require(height >= 4 and width >= 4, "Maze needs a grid of at least 4x4")
+    height, width = grid_size(params)
+    require(height >= 4 and width >= 4, "Maze needs a grid of at least 4x4")
     rng = np.random.RandomState(seed)
     walls = np.ones((height, width), dtype=bool)
     markers = np.zeros((height, width), dtype=np.int16)
@@ -187,10 +175,10 @@ def four_corner(seed: int, params: Mapping[str, Any]) -> StartState:
     The cell is (H-3, W-2), (H-2, 2), (2, 1) or (1, W-3) (index randint(0, 4)), the heading
     one of two opposite ones along the wall (randint(0, 2)). tstate: [previous_correct].
     """
-    height, width = _size(params)
-    _require(height >= 5 and width >= 5, "FourCorner needs a grid of at least 5x5")
+    height, width = grid_size(params)
+    require(height >= 5 and width >= 5, "FourCorner needs a grid of at least 5x5")
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     index = rng.randint(0, 4)
     heading = rng.randint(0, 2)
     dr, dc = _FOUR_CORNER_STARTS[index]
@@ -234,12 +222,12 @@ def top_off(seed: int, params: Mapping[str, Any]) -> StartState:
     the last cell (H-2, W-2); `marker_last_cell` keeps its draw instead.
     tstate: [previous_score, marked flag per column 0..W-1].
     """
-    height, width = _size(params)
-    _require(height >= 3 and width >= 4, "TopOff needs a grid of at least 3x4")
+    height, width = grid_size(params)
+    require(height >= 3 and width >= 4, "TopOff needs a grid of at least 3x4")
     probability = float(params["marker_prob"])
-    _require(0.0 <= probability <= 1.0, f"marker_prob must be in [0, 1], got {probability}")
+    require(0.0 <= probability <= 1.0, f"marker_prob must be in [0, 1], got {probability}")
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     marked = rng.rand(width - 2) > 1.0 - probability
     if not params["marker_last_cell"]:
         marked[-1] = False
@@ -323,9 +311,9 @@ def step_clean_house(walls, markers, agent, tstate, params, action):
 
 def harvester(seed: int, params: Mapping[str, Any]) -> StartState:
     """Agent (H-2, 1) facing East; a marker on every interior cell. tstate: [previous_count]."""
-    height, width = _size(params)
-    _require(height >= 3 and width >= 3, "Harvester needs a grid of at least 3x3")
-    walls, markers = _empty(height, width)
+    height, width = grid_size(params)
+    require(height >= 3 and width >= 3, "Harvester needs a grid of at least 3x3")
+    walls, markers = empty_grids(height, width)
     markers[1:-1, 1:-1] = 1
     return StartState(walls, markers, height - 2, 1, EAST, np.array([0], np.int64))
 
@@ -348,9 +336,9 @@ def step_harvester(walls, markers, agent, tstate, params, action):
 
 def seeder(seed: int, params: Mapping[str, Any]) -> StartState:
     """Agent (H-2, 1) facing East in an empty room. tstate: [previous_single_cells]."""
-    height, width = _size(params)
-    _require(height >= 3 and width >= 3, "Seeder needs a grid of at least 3x3")
-    walls, markers = _empty(height, width)
+    height, width = grid_size(params)
+    require(height >= 3 and width >= 3, "Seeder needs a grid of at least 3x3")
+    walls, markers = empty_grids(height, width)
     return StartState(walls, markers, height - 2, 1, EAST, np.zeros(1, np.int64))
 
 
@@ -387,7 +375,7 @@ def door_key(seed: int, params: Mapping[str, Any]) -> StartState:
     """
     height = width = 8
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     walls[:, 4] = True
     agent = (rng.randint(1, height - 1), rng.randint(1, 4))
     key = (rng.randint(1, height - 1), rng.randint(1, 4))
@@ -428,10 +416,10 @@ def one_stroke(seed: int, params: Mapping[str, Any]) -> StartState:
 
     tstate: [previous_row, previous_col, cells_visited (the start counts), previous_visited].
     """
-    height, width = _size(params)
-    _require(height == width and height >= 3, "OneStroke needs a square grid of at least 3x3")
+    height, width = grid_size(params)
+    require(height == width and height >= 3, "OneStroke needs a square grid of at least 3x3")
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     row, col = (int(v) for v in rng.randint(1, height - 1, size=2))
     return StartState(walls, markers, row, col, EAST, np.array([row, col, 1, 0], np.int64))
 
@@ -477,7 +465,7 @@ def snake_params(foods: int) -> np.ndarray:
 
 def snake(seed: int, params: Mapping[str, Any]) -> StartState:
     """8x8; head (1, 3) facing East, body (1, 1), (1, 2) drawn as 2 markers; food (1, 6)."""
-    walls, markers = _empty(8, 8)
+    walls, markers = empty_grids(8, 8)
     markers[1, 1] = markers[1, 2] = 2
     markers[1, 6] = 1
     foods = int(params["foods"])

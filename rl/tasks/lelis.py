@@ -26,14 +26,15 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from karel_lang.errors import KarelValueError
 from rl.tasks._common import (
     CLEAN_HOUSE_AGENT,
     CLEAN_HOUSE_DUSTBIN,
     StartState,
-    bordered_walls,
     clean_house_candidates,
     clean_house_walls,
+    empty_grids,
+    grid_size,
+    require,
     total_markers,
 )
 
@@ -95,19 +96,6 @@ CLEAN_HOUSE_LISTS: tuple[tuple[tuple[int, int], ...], ...] = tuple(
 SNAKE_DRAWS = 256
 
 
-def _size(params: Mapping[str, Any]) -> tuple[int, int]:
-    return int(params["height"]), int(params["width"])
-
-
-def _empty(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
-    return bordered_walls(height, width), np.zeros((height, width), dtype=np.int16)
-
-
-def _require(condition: bool, message: str) -> None:
-    if not condition:
-        raise KarelValueError(message)
-
-
 # --------------------------------------------------------------------------------------------
 # StairClimber (sparse)
 
@@ -117,10 +105,10 @@ def stair_climber(seed: int, params: Mapping[str, Any]) -> StartState:
 
     tstate: [marker_row, marker_col].
     """
-    height, width = _size(params)
-    _require(height == width and height >= 5, "StairClimber needs a square grid of at least 5x5")
+    height, width = grid_size(params)
+    require(height == width and height >= 5, "StairClimber needs a square grid of at least 5x5")
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     for i in range(1, width - 2):
         walls[height - i - 1, i + 1] = walls[height - i - 1, i + 2] = True
     stairs = [(height - i - 1, i) for i in range(1, width - 1)]
@@ -156,8 +144,8 @@ def maze(seed: int, params: Mapping[str, Any]) -> StartState:
 
     tstate: [marker_row, marker_col].
     """
-    height, width = _size(params)
-    _require(height >= 4 and width >= 4, "Maze needs a grid of at least 4x4")
+    height, width = grid_size(params)
+    require(height >= 4 and width >= 4, "Maze needs a grid of at least 4x4")
     rng = np.random.RandomState(seed)
     walls = np.ones((height, width), dtype=bool)
     markers = np.zeros((height, width), dtype=np.int16)
@@ -211,10 +199,10 @@ def top_off(seed: int, params: Mapping[str, Any]) -> StartState:
 
     tstate: [previous_correct, n, cell_1, ..., cell_n, padding up to W-3 cells].
     """
-    height, width = _size(params)
-    _require(height >= 3 and width >= 5, "TopOff needs a grid of at least 3x5")
+    height, width = grid_size(params)
+    require(height >= 3 and width >= 5, "TopOff needs a grid of at least 3x5")
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     candidates = [[height - 2, i] for i in range(2, width - 1)]
     rng.shuffle(candidates)
     n = rng.randint(1, len(candidates))
@@ -261,10 +249,10 @@ def four_corners(seed: int, params: Mapping[str, Any]) -> StartState:
 
     tstate: [previous_correct].
     """
-    height, width = _size(params)
-    _require(height >= 3 and width >= 5, "FourCorners needs a grid of at least 3x5")
+    height, width = grid_size(params)
+    require(height >= 3 and width >= 5, "FourCorners needs a grid of at least 3x5")
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     col = rng.randint(2, width - 2)
     return StartState(walls, markers, height - 2, col, EAST, np.zeros(1, np.int64))
 
@@ -304,10 +292,10 @@ def harvester(seed: int, params: Mapping[str, Any]) -> StartState:
 
     tstate: [previous_count, initial_count].
     """
-    height, width = _size(params)
-    _require(height >= 3 and width >= 5, "Harvester needs a grid of at least 3x5")
+    height, width = grid_size(params)
+    require(height >= 3 and width >= 5, "Harvester needs a grid of at least 3x5")
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     col = rng.randint(2, width - 2)
     markers[1:-1, 1:-1] = 1
     initial = (height - 2) * (width - 2)
@@ -361,10 +349,10 @@ def door_key(seed: int, params: Mapping[str, Any]) -> StartState:
 
     tstate: [locked, key_cell, end_cell, door_cell_1, door_cell_2].
     """
-    height, width = _size(params)
-    _require(height >= 5 and width >= 5, "DoorKey needs a grid of at least 5x5")
+    height, width = grid_size(params)
+    require(height >= 5 and width >= 5, "DoorKey needs a grid of at least 5x5")
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     wall_col = math.ceil(width / 2)
     walls[:, wall_col] = True
     key = (rng.randint(1, height - 1), rng.randint(1, wall_col))
@@ -419,10 +407,10 @@ def one_stroke(seed: int, params: Mapping[str, Any]) -> StartState:
 
     tstate: [previous_row, previous_col, cells_left].
     """
-    height, width = _size(params)
-    _require(height >= 3 and width >= 3, "OneStroke needs a grid of at least 3x3")
+    height, width = grid_size(params)
+    require(height >= 3 and width >= 3, "OneStroke needs a grid of at least 3x3")
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     col = rng.randint(1, width - 1)
     row = rng.randint(1, height - 1)
     return StartState(walls, markers, row, col, EAST, np.array([row, col, 0], np.int64))
@@ -458,10 +446,10 @@ def seeder(seed: int, params: Mapping[str, Any]) -> StartState:
 
     tstate: [previous_count].
     """
-    height, width = _size(params)
-    _require(height >= 3 and width >= 5, "Seeder needs a grid of at least 3x5")
+    height, width = grid_size(params)
+    require(height >= 3 and width >= 5, "Seeder needs a grid of at least 3x5")
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     col = rng.randint(2, width - 2)
     row = rng.randint(1, height - 1)
     return StartState(walls, markers, row, col, EAST, np.zeros(1, np.int64))
@@ -515,11 +503,11 @@ def snake(seed: int, params: Mapping[str, Any]) -> StartState:
     the nondeterminism LLM-GS fixed); without, they restart from `RandomState(seed)` at every
     episode (LLM-GS).
     """
-    height, width = _size(params)
-    _require(height >= 4 and width >= 5, "Snake needs a grid of at least 4x5")
+    height, width = grid_size(params)
+    require(height >= 4 and width >= 5, "Snake needs a grid of at least 4x5")
     foods = int(params["foods"])
     rng = np.random.RandomState(seed)
-    walls, markers = _empty(height, width)
+    walls, markers = empty_grids(height, width)
     col = rng.randint(2, width - 2)
     row = rng.randint(1, height - 1)
     while True:
