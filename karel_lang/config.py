@@ -16,7 +16,14 @@ from typing import Any, TypeVar
 
 from karel_lang.errors import KarelValueError
 
-__all__ = ["add_config_arguments", "config_from_args", "config_help", "option", "parse_seeds"]
+__all__ = [
+    "add_config_arguments",
+    "config_from_args",
+    "config_help",
+    "option",
+    "parse_seeds",
+    "positive_int",
+]
 
 C = TypeVar("C")
 
@@ -115,3 +122,14 @@ def parse_seeds(text: str) -> list[int]:
     if not seeds or min(seeds) < 0:
         raise KarelValueError("--seeds needs at least one non-negative seed")
     return list(dict.fromkeys(seeds))
+
+
+def positive_int(text: str) -> int:
+    """An argparse `type` for counts and lengths: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a number >= 1, got {value}")
+    return value

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 
-from karel_lang.config import add_config_arguments, config_from_args
-from karel_lang.errors import KarelError
+from karel_lang.config import add_config_arguments, config_from_args, positive_int
+from karel_lang.fileio import atomic_write_json
 from synth.dataset.config import DatasetConfig
 from synth.dataset.generate import generate_dataset
 from synth.dataset.loader import open_dataset
@@ -35,22 +33,8 @@ def _cmd_dataset_stats(args: argparse.Namespace) -> int:
         stats = dataset_stats(dataset)
     sys.stdout.write(format_stats(stats))
     if args.json:
-        path = Path(args.json)
-        try:
-            path.write_text(json.dumps(stats.to_json(), indent=2) + "\n", encoding="utf-8")
-        except OSError as error:
-            raise KarelError(f"--json {path}: cannot write it ({error.strerror})") from None
+        atomic_write_json(args.json, stats.to_json())
     return 0
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a number >= 1, got {value}")
-    return value
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -64,7 +48,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--out", required=True, metavar="DIR", help="dataset directory")
     parser.add_argument(
-        "--workers", type=_positive, default=1, metavar="W",
+        "--workers", type=positive_int, default=1, metavar="W",
         help="processes generating chunks in parallel (default 1; at most --lag are busy at "
         "once); the dataset does not depend on it",
     )  # fmt: skip

@@ -7,19 +7,10 @@ import sys
 
 from karel_lang.ast import ComposedProgram
 from karel_lang.commands.language import read_program_file
+from karel_lang.config import positive_int
 from karel_lang.vocab import VOCABULARIES, encode
 
 __all__ = ["register"]
-
-
-def _length(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a length >= 1, got {value}")
-    return value
 
 
 def _cmd_tokens(args: argparse.Namespace) -> int:
@@ -48,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--length",
-        type=_length,
+        type=positive_int,
         default=None,
         metavar="N",
         help="pad each line with <pad> ids to N tokens (error if a program is longer)",
