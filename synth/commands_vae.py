@@ -1,6 +1,8 @@
-"""`karel train-vae`: train the program-embedding VAE on a program dataset (SPEC §5).
+"""`karel train-vae` and `karel eval-vae`: train the program-embedding VAE on a program dataset
+(SPEC §5) and measure a trained one.
 
     karel train-vae --data DIR --out MODEL_DIR [--latent 64] [--epochs 30] [--resume] ...
+    karel eval-vae --data DIR [--model MODEL_DIR] [--split validation] [--programs N]
 
 Reads the dataset's train and validation splits into memory (`karel dataset` directories, or
 the published LEAPS / HPRL files), trains, and writes MODEL_DIR/model.pt (the best validation
@@ -29,7 +31,7 @@ import json
 import sys
 from pathlib import Path
 
-from karel_lang.config import add_config_arguments, config_from_args
+from karel_lang.config import add_config_arguments, config_from_args, positive_int
 from karel_lang.errors import KarelError
 from synth.vae.config import ModelConfig, TrainConfig
 
@@ -95,7 +97,55 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_eval_vae(args: argparse.Namespace) -> int:
+    import torch
+
+    from synth.latent_search import DEFAULT_MODEL_DIR
+    from synth.vae.checkpoint import load_model
+    from synth.vae.data import load_split
+    from synth.vae.train import reconstruction_metrics
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    model_dir = args.model or str(DEFAULT_MODEL_DIR)
+    model = load_model(model_dir)
+    data, semantics = load_split(
+        args.data,
+        args.split,
+        max_len=model.config.max_len,
+        programs=args.programs,
+        progress=not args.no_progress,
+    )
+    if data.vocab != model.vocab:
+        raise KarelError(
+            f"{args.data} uses the {data.vocab.name} vocabulary but {model_dir} was trained on "
+            f"{model.vocab.name}"
+        )
+    config = TrainConfig(eval_batch=args.eval_batch)
+    metrics = reconstruction_metrics(model, data, semantics, config, seed=args.seed)
+    summary = {
+        "model": model_dir,
+        "data": args.data,
+        "split": args.split,
+        "programs": metrics.programs,
+        "program_accuracy": metrics.program_accuracy,
+        "execution_accuracy": metrics.execution_accuracy,
+        "token_accuracy": metrics.losses.token_accuracy,
+        "action_accuracy": metrics.losses.action_accuracy,
+    }
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(
+            f"{model_dir} on {args.data} ({args.split}, {metrics.programs} programs): program "
+            f"reconstruction {100 * metrics.program_accuracy:.2f}%, execution reconstruction "
+            f"{100 * metrics.execution_accuracy:.2f}%"
+        )
+    return 0
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
+    _register_eval(subparsers)
     parser = subparsers.add_parser(
         "train-vae",
         help="train the program-embedding VAE (HPRL) on a program dataset",
@@ -120,3 +170,44 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     training = parser.add_argument_group("training")
     add_config_arguments(training, TrainConfig)
     parser.set_defaults(handler=_cmd_train_vae)
+
+
+def _register_eval(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "eval-vae",
+        help="measure a trained VAE's program and execution reconstruction on a dataset",
+        description="Encode every program of one split of DIR, decode the mean embedding "
+        "greedily under the grammar masks and report program reconstruction (the decoded "
+        "tokens equal the program's) and execution reconstruction (the decoded program "
+        "performs the program's demonstrated actions from each demonstration's start state), "
+        "as HPRL's Table 4 does.",
+    )
+    parser.add_argument(
+        "--data", required=True, metavar="DIR",
+        help="dataset directory (`karel dataset`, or LEAPS / HPRL HDF5 files)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--model", metavar="MODEL_DIR", help="model directory (default: the shipped model)"
+    )
+    parser.add_argument(
+        "--split", default="validation", choices=("train", "validation"),
+        help="which split to measure (default: validation)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--programs", type=positive_int, metavar="N",
+        help="measure the first N programs of the split only (default: all)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--eval-batch", type=positive_int, default=1024, metavar="B",
+        help="programs per batch (default: 1024)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the loss terms' eps (default: 0)"
+    )
+    parser.add_argument(
+        "--threads", type=int, default=1,
+        help="torch CPU threads (0: torch's default; default: 1)",
+    )  # fmt: skip
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(handler=_cmd_eval_vae)

@@ -40,6 +40,7 @@ __all__ = [
     "DemoSet",
     "Splits",
     "demo_semantics",
+    "load_split",
     "load_splits",
     "one_hot_states",
 ]
@@ -443,6 +444,35 @@ class Splits:
     directory: str
 
 
+def _open(directory: str, max_len: int) -> ProgramDataset:
+    return open_dataset(directory, token_limit=max_len + 1)
+
+
+def load_split(
+    directory: str,
+    split: str = "validation",
+    *,
+    max_len: int = 40,
+    programs: int | None = None,
+    progress: bool = False,
+) -> tuple[DemoSet, Semantics]:
+    """One split of a dataset directory in memory (its first `programs` programs if given),
+    with the rules its demonstrations were recorded under (see `load_splits`)."""
+    dataset = _open(directory, max_len)
+    indices = dataset.split(split)
+    if programs is not None:
+        indices = indices[:programs]
+    if indices.size == 0:
+        raise KarelError(
+            f"{directory}: the {split} split is empty; generate more programs with `karel dataset`"
+        )
+    with dataset:
+        data = demo_set_from_dataset(
+            dataset, indices, max_len=max_len, progress=progress, desc=f"{split} split"
+        )
+        return data, demo_semantics(dataset)
+
+
 def load_splits(
     directory: str,
     *,
@@ -457,7 +487,7 @@ def load_splits(
     keeps programs of fewer than 40 tokens); a dataset whose programs are all longer, or a
     vocabulary other than the model's, is the caller's to check.
     """
-    dataset = open_dataset(directory, token_limit=max_len + 1)
+    dataset = _open(directory, max_len)
     train = dataset.split("train")
     validation = dataset.split("validation")
     if train_programs is not None:

@@ -173,3 +173,21 @@ def test_cli_trains_and_refuses_to_overwrite(tmp_path: Path, dataset_dir: str, c
     assert "--resume" in capsys.readouterr().err
     assert main([*argv[:6], "2", *argv[7:], "--resume"]) == 0
     assert json.loads(capsys.readouterr().out)["epochs"] == 2
+
+
+def test_eval_vae_reports_the_validation_metrics_of_a_model(
+    tmp_path: Path, dataset_dir: str, splits: Splits, capsys
+) -> None:
+    torch.manual_seed(3)
+    model = ProgramVAE(ModelConfig(**_SMALL))
+    save_checkpoint(tmp_path / MODEL_FILE, model)
+    argv = ["eval-vae", "--data", dataset_dir, "--model", str(tmp_path), "--programs", "8",
+            "--no-progress", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    expected = reconstruction_metrics(model, splits.validation, splits.semantics, TrainConfig())
+    assert summary["programs"] == 8 == expected.programs
+    assert summary["program_accuracy"] == expected.program_accuracy
+    assert summary["execution_accuracy"] == expected.execution_accuracy
+    assert main(["eval-vae", "--data", dataset_dir, "--model", str(tmp_path / "none")]) == 2
+    assert "model.pt" in capsys.readouterr().err
