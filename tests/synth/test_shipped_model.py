@@ -1,0 +1,60 @@
+"""The VAE shipped in the repository: it loads, reconstructs programs and drives `karel search`."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from karel_lang.cli import main
+from karel_lang.grammar import GRAMMAR_VERSION
+from synth.dataset import DatasetConfig, generate_dataset
+from synth.latent_search import DEFAULT_MODEL_DIR
+from synth.vae.checkpoint import CONFIG_FILE, METRICS_FILE, MODEL_FILE, load_checkpoint, load_model
+from synth.vae.config import TrainConfig
+from synth.vae.data import load_split
+from synth.vae.train import reconstruction_metrics
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model(DEFAULT_MODEL_DIR)
+
+
+def test_the_shipped_model_is_the_64d_hprl_model_of_this_grammar(model) -> None:
+    payload = load_checkpoint(DEFAULT_MODEL_DIR)
+    assert payload["model_config"]["grammar_version"] == GRAMMAR_VERSION
+    assert model.config.latent == 64 and model.vocab.name == "hprl"
+    assert (DEFAULT_MODEL_DIR / MODEL_FILE).stat().st_size < 8_000_000  # a few MB
+    stored = json.loads((DEFAULT_MODEL_DIR / CONFIG_FILE).read_text(encoding="utf-8"))
+    assert stored["model"]["latent"] == 64 and stored["data"]["train_programs"] > 0
+    with open(DEFAULT_MODEL_DIR / METRICS_FILE, encoding="utf-8", newline="") as file:
+        rows = list(csv.DictReader(file))
+    best = max(float(row["program_accuracy"]) for row in rows)
+    assert best == pytest.approx(payload["metrics"]["program_accuracy"])
+
+
+def test_the_shipped_model_reconstructs_fresh_dataset_programs(model, tmp_path: Path) -> None:
+    # Programs of the training distribution it has not seen (another generator seed); the
+    # shipped model measured 89.8% / 91.9% on its 5,000 validation programs.
+    generate_dataset(DatasetConfig(n=200, seed=20261213, chunk_size=200), tmp_path, progress=False)
+    data, semantics = load_split(str(tmp_path), "train")
+    metrics = reconstruction_metrics(model, data, semantics, TrainConfig())
+    assert metrics.programs == 170
+    assert metrics.program_accuracy >= 0.75
+    assert metrics.execution_accuracy >= metrics.program_accuracy
+
+
+def test_karel_search_cem_uses_the_shipped_model_by_default(tmp_path: Path, capsys) -> None:
+    argv = ["search", "--method", "cem", "--task", "StairClimber", "--budget", "300",
+            "--seed", "0", "--out", str(tmp_path), "--no-progress", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["method"] == "cem" and 0 < result["evaluations"] <= 300
+    assert result["config"]["model"] is None  # the default: the shipped model
+    assert (tmp_path / "best.karel").exists()
