@@ -13,9 +13,9 @@ runs, so other subcommands start without it.
 Recipes (throughput: `benchmarks/vae.py`; about 150-190 programs/s on one core of the shared
 2-core machine, batch 256 with demonstrations):
 
-    # the largest CPU training that fits a few hours here (85k programs x 18 epochs, ~3 h)
-    karel dataset --n 100000 --out data/hprl-100k --workers 2
-    karel train-vae --data data/hprl-100k --out models/hprl-64 --latent 64 --epochs 18 \
+    # the shipped model (synth/vae/pretrained/hprl-64): 170k programs x 5 epochs, 87 min
+    karel dataset --n 200000 --out data/hprl-200k --workers 2
+    karel train-vae --data data/hprl-200k --out models/hprl-64 --latent 64 --epochs 5 \
         --validation-programs 5000 --threads 1
 
     # HPRL's full training: 1M programs (850k train), 30 epochs (~40 h on one CPU core; on a
