@@ -155,10 +155,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "every epoch. Writes MODEL_DIR/model.pt (best validation checkpoint), last.pt, "
         "config.json and metrics.csv; --resume continues an interrupted run.",
     )
-    parser.add_argument(
-        "--data", required=True, metavar="DIR",
-        help="dataset directory (`karel dataset`, or LEAPS / HPRL HDF5 files)",
-    )  # fmt: skip
+    _add_data_argument(parser)
     parser.add_argument("--out", required=True, metavar="MODEL_DIR", help="model directory")
     parser.add_argument(
         "--resume", action="store_true", help="continue the run in MODEL_DIR (from last.pt)"
@@ -182,10 +179,7 @@ def _register_eval(subparsers: argparse._SubParsersAction) -> None:
         "performs the program's demonstrated actions from each demonstration's start state), "
         "as HPRL's Table 4 does.",
     )
-    parser.add_argument(
-        "--data", required=True, metavar="DIR",
-        help="dataset directory (`karel dataset`, or LEAPS / HPRL HDF5 files)",
-    )  # fmt: skip
+    _add_data_argument(parser)
     parser.add_argument(
         "--model", metavar="MODEL_DIR", help="model directory (default: the shipped model)"
     )
@@ -211,3 +205,10 @@ def _register_eval(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(handler=_cmd_eval_vae)
+
+
+def _add_data_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--data", required=True, metavar="DIR",
+        help="dataset directory (`karel dataset`, or LEAPS / HPRL HDF5 files)",
+    )  # fmt: skip

@@ -444,10 +444,6 @@ class Splits:
     directory: str
 
 
-def _open(directory: str, max_len: int) -> ProgramDataset:
-    return open_dataset(directory, token_limit=max_len + 1)
-
-
 def load_split(
     directory: str,
     split: str = "validation",
@@ -457,8 +453,13 @@ def load_split(
     progress: bool = False,
 ) -> tuple[DemoSet, Semantics]:
     """One split of a dataset directory in memory (its first `programs` programs if given),
-    with the rules its demonstrations were recorded under (see `load_splits`)."""
-    dataset = _open(directory, max_len)
+    with the rules its demonstrations were recorded under.
+
+    Programs of more than `max_len` tokens are left out (the reference loader's rule: HPRL
+    keeps programs of fewer than 40 tokens); a vocabulary other than the model's is the
+    caller's to check.
+    """
+    dataset = open_dataset(directory, token_limit=max_len + 1)
     indices = dataset.split(split)
     if programs is not None:
         indices = indices[:programs]
@@ -481,32 +482,12 @@ def load_splits(
     validation_programs: int | None = None,
     progress: bool = False,
 ) -> Splits:
-    """Read a dataset directory's splits into memory (the first N programs of each if given).
-
-    Programs of more than `max_len` tokens are left out (the reference loader's rule: HPRL
-    keeps programs of fewer than 40 tokens); a dataset whose programs are all longer, or a
-    vocabulary other than the model's, is the caller's to check.
-    """
-    dataset = _open(directory, max_len)
-    train = dataset.split("train")
-    validation = dataset.split("validation")
-    if train_programs is not None:
-        train = train[:train_programs]
-    if validation_programs is not None:
-        validation = validation[:validation_programs]
-    if train.size == 0 or validation.size == 0:
-        raise KarelError(
-            f"{directory}: the training or validation split is empty ({train.size} / "
-            f"{validation.size} programs); generate more programs with `karel dataset`"
-        )
-    with dataset:
-        return Splits(
-            train=demo_set_from_dataset(
-                dataset, train, max_len=max_len, progress=progress, desc="train split"
-            ),
-            validation=demo_set_from_dataset(
-                dataset, validation, max_len=max_len, progress=progress, desc="validation split"
-            ),
-            semantics=demo_semantics(dataset),
-            directory=str(directory),
-        )
+    """Read a dataset directory's train and validation splits into memory (the first N
+    programs of each if given; see `load_split`)."""
+    train, semantics = load_split(
+        directory, "train", max_len=max_len, programs=train_programs, progress=progress
+    )
+    validation, _ = load_split(
+        directory, "validation", max_len=max_len, programs=validation_programs, progress=progress
+    )
+    return Splits(train, validation, semantics, str(directory))
