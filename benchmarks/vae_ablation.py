@@ -17,7 +17,7 @@ import csv
 import sys
 from pathlib import Path
 
-from karel_lang.cli import main as karel
+from karel_cli import main as karel
 from karel_lang.config import positive_int
 from karel_lang.fileio import atomic_write_json
 from synth.vae.checkpoint import LAST_FILE, METRICS_FILE

@@ -12,7 +12,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from karel_lang.cli import main
+from karel_cli import main
 from karel_lang.errors import KarelError, KarelWorldError
 from karel_lang.kworld import format_kworld, load_kworld, parse_kworld, save_kworld
 from karel_lang.world import World

@@ -162,7 +162,7 @@ def test_round_trip_of_random_programs(seed: int, max_len: int) -> None:
 
 
 def test_cli_tokens(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from karel_lang.cli import main
+    from karel_cli import main
 
     path = tmp_path / "p.karel"
     path.write_text("DEF run m(\n    REPEAT R=3 r(\n        move\n    r)\nm)\n")

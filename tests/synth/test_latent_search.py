@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
+from karel_cli import main
 from karel_lang.ast import Program
-from karel_lang.cli import main
 from karel_lang.errors import KarelError
 from karel_lang.printer import to_tokens
 from synth.api import SearchProblem, get_strategy

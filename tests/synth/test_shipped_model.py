@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from karel_lang.cli import main
+from karel_cli import main
 from karel_lang.grammar import GRAMMAR_VERSION
 from synth.dataset import DatasetConfig, generate_dataset
 from synth.latent_search import DEFAULT_MODEL_DIR

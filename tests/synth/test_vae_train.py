@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from karel_lang.cli import main
+from karel_cli import main
 from karel_lang.interpreter import run_batch
 from karel_lang.vocab import decode
 from synth.dataset import DatasetConfig, generate_dataset

@@ -1,4 +1,4 @@
-"""`karel parse`, `karel fmt` and `karel sample`, run in-process through `karel_lang.cli.main`."""
+"""`karel parse`, `karel fmt` and `karel sample`, run in-process through `karel_cli.main`."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from karel_lang.cli import main
+from karel_cli import main
 from karel_lang.metrics import measure
 from karel_lang.parser import parse, parse_any, parse_composed
 from karel_lang.printer import to_indented, to_line
 
-PAPER = Path(__file__).parent / "data" / "paper"
+PAPER = Path(__file__).parent.parent / "karel_lang" / "data" / "paper"
 VALID = "DEF run m( WHILE c( frontIsClear c) w( move w) turnLeft m)"
 
 

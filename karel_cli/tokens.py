@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from karel_cli.language import read_program_file
 from karel_lang.ast import ComposedProgram
-from karel_lang.commands.language import read_program_file
 from karel_lang.config import positive_int
 from karel_lang.vocab import VOCABULARIES, encode
 

@@ -1,32 +1,22 @@
 """The one command-line entry point, `karel <subcommand>`.
 
-Each subcommand lives in a module of `karel_lang.commands` (or of `synth`/`rl`) that exposes
-`register(subparsers)`; this module only assembles them. `main(argv) -> int` is what tests call.
+Each command group is a module of this package that exposes `register(subparsers)`; this module
+only assembles them. `main(argv) -> int` is what tests call.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
 
+from karel_cli import dataset, language, run, sample, search, tasks, tokens, vae, world
 from karel_lang.errors import KarelError
 
 __all__ = ["build_parser", "entry_point", "main"]
 
-# Modules that add subcommands, in the order `karel --help` lists them.
-COMMAND_MODULES = (
-    "karel_lang.commands.language",
-    "karel_lang.commands.world",
-    "karel_lang.commands.run",
-    "karel_lang.commands.sample",
-    "karel_lang.commands.tokens",
-    "karel_lang.commands.tasks",
-    "synth.commands",
-    "synth.commands_dataset",
-    "synth.commands_vae",
-)
+# Command groups, in the order `karel --help` lists them.
+COMMAND_GROUPS = (language, world, run, sample, tokens, tasks, search, dataset, vae)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,8 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
         "synthesise Karel programs.",
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(subparsers)
+    for group in COMMAND_GROUPS:
+        group.register(subparsers)
     return parser
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
+from karel_cli import main
 from karel_lang import parse
-from karel_lang.cli import main
 from rl.evaluate import Evaluator
 from synth.api import SearchProblem
 from synth.runner import CHECKPOINT_FILE, RunSpec, run_search

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from karel_lang.cli import main
+from karel_cli import main
 from synth.dataset.layout import PROGRAMS_FILE
 
 

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from karel_lang.commands.language import read_text_file
+from karel_cli.language import read_text_file
 from karel_lang.errors import KarelError, KarelWorldError
 from karel_lang.kworld import format_kworld, parse_kworld, save_kworld
 from karel_lang.render import DEFAULT_CELL, render_ascii, render_png

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from karel_lang.cli import main
+from karel_cli import main
 
 WALK = "DEF run m( WHILE c( frontIsClear c) w( move w) turnRight m)"
 

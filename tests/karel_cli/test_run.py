@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
-from karel_lang.cli import main
+from karel_cli import main
 
 PROGRAM = "DEF run m( WHILE c( frontIsClear c) w( putMarker move w) turnLeft m)\n"
 WORLD = "|******|\n|*>   *|\n|*    *|\n|******|\n"

@@ -14,8 +14,8 @@ import argparse
 import dataclasses
 import sys
 
-from karel_lang.commands.language import read_program_file
-from karel_lang.commands.world import read_world_file
+from karel_cli.language import read_program_file
+from karel_cli.world import read_world_file
 from karel_lang.interpreter import RunResult, reference, run
 from karel_lang.render import DEFAULT_CELL, render_ascii, render_gif, render_png
 from karel_lang.semantics import PRESETS, Semantics

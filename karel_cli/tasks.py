@@ -11,7 +11,7 @@ import json
 import sys
 from collections.abc import Sequence
 
-from karel_lang.commands.language import read_program_file, read_text_file
+from karel_cli.language import read_program_file, read_text_file
 from karel_lang.config import parse_seeds
 from karel_lang.errors import KarelSyntaxError, KarelValueError
 from karel_lang.parser import parse_any
