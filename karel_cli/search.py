@@ -15,7 +15,7 @@ from karel_lang.config import add_config_arguments, parse_seeds
 from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_json
 from karel_lang.printer import to_indented
-from synth.api import STRATEGIES, SearchProblem, SearchResult, get_strategy
+from synth.api import SearchProblem, SearchResult, get_strategy, strategy_names
 from synth.runner import CHECKPOINT_FILE, RunSpec, run_search
 
 __all__ = ["register", "render_best"]
@@ -163,8 +163,6 @@ def _cmd_search(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    import synth.strategies  # noqa: F401 - fills STRATEGIES
-
     parser = subparsers.add_parser(
         "search",
         help="synthesise a program for a task",
@@ -178,7 +176,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--suite", default="hprl", help="task suite: hprl (the paper's, default) or lelis"
     )
     parser.add_argument(
-        "--method", default="hc", choices=sorted(STRATEGIES), help="search strategy (default hc)"
+        "--method", default="hc", choices=strategy_names(), help="search strategy (default hc)"
     )
     parser.add_argument(
         "--budget", type=int, default=1_000_000,
@@ -199,15 +197,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     seen: set[str] = set()
-    methods = [name for name in sorted(STRATEGIES) if not name.startswith("test-")]
-    for name in methods:
-        fields = set(STRATEGIES[name].Config.__dataclass_fields__)
+    configs = {name: get_strategy(name).Config for name in strategy_names()}
+    for name, config in configs.items():
+        fields = set(config.__dataclass_fields__)
         sharing = [
             other
-            for other in methods
-            if other != name and fields & set(STRATEGIES[other].Config.__dataclass_fields__)
+            for other, other_config in configs.items()
+            if other != name and fields & set(other_config.__dataclass_fields__)
         ]
         note = f"(some also apply to: {', '.join(sharing)})" if sharing else None
         group = parser.add_argument_group(f"--method {name} options", note)
-        add_config_arguments(group, STRATEGIES[name].Config, seen=seen)
+        add_config_arguments(group, config, seen=seen)
     parser.set_defaults(handler=_cmd_search)

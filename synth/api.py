@@ -6,31 +6,32 @@ budgeted evaluator and a seeded numpy Generator. The runner (`synth.runner.run_s
 `SearchFinished`; between steps it may checkpoint `state_dict()`. A strategy only ever scores
 programs through the evaluator, so budgets are comparable across methods, and everything random
 draws from the given `rng`, so a seed fixes the run. See README "Writing a new strategy".
+Which strategies exist is `synth.registry`'s business; its functions are re-exported here.
 """
 
 from __future__ import annotations
 
 import abc
 import dataclasses
-import difflib
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from karel_lang.ast import ComposedProgram, Program
-from karel_lang.errors import KarelError
 from karel_lang.parser import parse_any
 from karel_lang.printer import to_line
 from synth.evaluator import BudgetedEvaluator
+from synth.registry import get_strategy, register_strategy, scoped_registry, strategy_names
 
 __all__ = [
-    "STRATEGIES",
     "SearchProblem",
     "SearchResult",
     "Strategy",
     "get_strategy",
     "register_strategy",
+    "scoped_registry",
+    "strategy_names",
 ]
 
 AnyProgram = Program | ComposedProgram
@@ -154,28 +155,3 @@ class Strategy(abc.ABC):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:  # noqa: B027 - optional hook
         """Restore what `state_dict` returned."""
-
-
-STRATEGIES: dict[str, type[Strategy]] = {}
-
-
-def register_strategy(cls: type[Strategy]) -> type[Strategy]:
-    """Class decorator: make a strategy available by its `name` (CLI `--method`)."""
-    if not dataclasses.is_dataclass(cls.Config):
-        raise TypeError(f"{cls.__name__}.Config must be a dataclass")
-    if cls.name in STRATEGIES and STRATEGIES[cls.name] is not cls:
-        raise ValueError(f"a strategy named {cls.name!r} is already registered")
-    STRATEGIES[cls.name] = cls
-    return cls
-
-
-def get_strategy(name: str) -> type[Strategy]:
-    import synth.strategies  # noqa: F401 - registers the built-in strategies
-
-    try:
-        return STRATEGIES[name]
-    except KeyError:
-        close = difflib.get_close_matches(name, STRATEGIES, n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        known = ", ".join(sorted(STRATEGIES))
-        raise KarelError(f"unknown search method {name!r}{hint} (known: {known})") from None

@@ -29,7 +29,7 @@ from karel_lang.metrics import token_count
 from karel_lang.parser import parse
 from karel_lang.printer import to_line
 from karel_lang.samplers import LelisSampler
-from synth.api import Strategy, register_strategy
+from synth.api import Strategy
 from synth.neighbourhood import NeighbourhoodLimits, ProgramNeighbourhood
 
 __all__ = ["HillClimbing", "ScheduledHillClimbing", "scheduled_k"]
@@ -47,7 +47,6 @@ def scheduled_k(evaluations: int, budget: int, start_k: int, end_k: int) -> int:
     return math.ceil(2 ** (low + (high - low) * ratio))
 
 
-@register_strategy
 class HillClimbing(Strategy):
     """lelis stochastic hill climbing with restarts (first improvement among k neighbours)."""
 
@@ -122,7 +121,6 @@ class HillClimbing(Strategy):
         self.neighbourhood = ProgramNeighbourhood(self.current, self.sampler, self.limits)
 
 
-@register_strategy
 class ScheduledHillClimbing(HillClimbing):
     """Hill climbing whose k grows from 32 to 2048 over the budget (LLM-GS schedule)."""
 

@@ -47,7 +47,7 @@ from karel_lang.ast import Program
 from karel_lang.config import option
 from karel_lang.errors import KarelError
 from karel_lang.printer import to_line
-from synth.api import Strategy, register_strategy
+from synth.api import Strategy
 from synth.evaluator import SearchFinished
 
 __all__ = [
@@ -169,7 +169,6 @@ _POPULATION_HELP = "latents per iteration (None: cem the paper's per-task S, ceb
 _SIGMA_HELP = "standard deviation of the sampling noise (None: cem per task, cebs 0.25)"
 
 
-@register_strategy
 class BestSampled(_LatentStrategy):
     """Decode random latents from N(0, I) and keep the best program."""
 
@@ -202,7 +201,6 @@ class BestSampled(_LatentStrategy):
         self.drawn = int(state["drawn"])
 
 
-@register_strategy
 class LatentCEM(_LatentStrategy):
     """LEAPS's cross-entropy method over the latent space (see the module docstring)."""
 
@@ -303,7 +301,6 @@ class LatentCEM(_LatentStrategy):
         self.runs = int(state["runs"])
 
 
-@register_strategy
 class CrossEntropyBeamSearch(_LatentStrategy):
     """CEBS (lelis): elites resampled with Gaussian noise, restarts when the elites stall."""
 

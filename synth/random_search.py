@@ -7,12 +7,11 @@ from typing import Any
 
 from karel_lang.config import option
 from karel_lang.samplers import DatasetSampler, LelisSampler
-from synth.api import Strategy, register_strategy
+from synth.api import Strategy
 
 __all__ = ["RandomSearch"]
 
 
-@register_strategy
 class RandomSearch(Strategy):
     """Evaluate independent random programs from the lelis (or dataset) sampler."""
 

@@ -17,12 +17,8 @@ def test_readme_has_python_examples() -> None:
 
 @pytest.mark.parametrize("index", range(len(BLOCKS)))
 def test_readme_example_runs(index: int, capsys) -> None:
-    from synth.api import STRATEGIES
+    from synth.registry import scoped_registry
 
-    before = set(STRATEGIES)
-    try:
+    with scoped_registry():  # examples may register strategies
         exec(compile(BLOCKS[index], f"README.md python block {index}", "exec"), {})
-    finally:
-        for name in set(STRATEGIES) - before:  # examples may register strategies
-            del STRATEGIES[name]
     assert capsys.readouterr().out.strip()

@@ -10,7 +10,8 @@ import pytest
 from karel_lang import Action, ActionKind, Program, parse
 from karel_lang.config import option
 from karel_lang.errors import KarelError
-from synth.api import SearchProblem, SearchResult, Strategy, get_strategy, register_strategy
+from synth.api import SearchProblem, SearchResult, Strategy, get_strategy
+from synth.registry import scoped_registry
 from synth.runner import CHECKPOINT_FILE, RESULT_FILE, RunSpec, run_search
 
 _KINDS = list(ActionKind)
@@ -24,7 +25,6 @@ def _score(program: Program) -> float:
     return moves / max(6, len(program.body)) * 0.99
 
 
-@register_strategy
 class _RandomActions(Strategy):
     """Known answer: random action sequences of length 6; keeps a step counter as state."""
 
@@ -49,6 +49,14 @@ class _RandomActions(Strategy):
 
     def load_state_dict(self, state: dict) -> None:
         self.steps = state["steps"]
+
+
+@pytest.fixture(autouse=True)
+def _toy_strategy():
+    """The known-answer strategy is registered for this module's tests only."""
+    with scoped_registry() as registry:
+        registry.register(_RandomActions)
+        yield
 
 
 def _spec(budget: int = 5000, seed: int = 3) -> RunSpec:
