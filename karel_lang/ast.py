@@ -89,6 +89,8 @@ class Node:
     )
 
     def __str__(self) -> str:
+        # Lazy on purpose: the printer imports this module (a documented circle, see
+        # tests/test_layers.py).
         from karel_lang.printer import to_line
 
         return to_line(self)

@@ -199,7 +199,7 @@ class World:
 
     def __str__(self) -> str:
         """The world in the framed `.kworld` text form (see `karel_lang.kworld`)."""
-        from karel_lang.kworld import format_kworld  # kworld imports this module
+        from karel_lang.kworld import format_kworld  # lazy: kworld imports this module
 
         return format_kworld(self, framed=True)
 
