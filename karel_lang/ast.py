@@ -35,6 +35,7 @@ __all__ = [
     "Repeat",
     "Stmt",
     "While",
+    "init_fields",
 ]
 
 MIN_REPEAT = 0
@@ -97,7 +98,7 @@ class Node:
 
     def __reduce__(self) -> tuple[type[Node], tuple[object, ...]]:
         # Rebuild through the constructor (validated, hash cache empty) from the init fields.
-        return type(self), tuple(getattr(self, name) for name in _init_fields(type(self)))
+        return type(self), tuple(getattr(self, name) for name in init_fields(type(self)))
 
 
 def _as_body(node: Node, name: str, value: object) -> None:
@@ -265,8 +266,9 @@ NODE_TYPES: tuple[type[Node], ...] = (
 _INIT_FIELDS: dict[type[Node], tuple[str, ...]] = {}
 
 
-def _init_fields(cls: type[Node]) -> tuple[str, ...]:
-    """The constructor's field names of node class `cls`, in order (cached)."""
+def init_fields(cls: type[Node]) -> tuple[str, ...]:
+    """The constructor's field names of node class `cls`, in argument order (cached per class:
+    pickling and `visitor.replace` rebuild nodes often, and `dataclasses.fields` is slow)."""
     names = _INIT_FIELDS.get(cls)
     if names is None:
         names = _INIT_FIELDS[cls] = tuple(f.name for f in dataclasses.fields(cls) if f.init)
@@ -315,7 +317,7 @@ def _own_hash(node: Node) -> int:
     code too)."""
     cls = type(node)
     parts: list[object] = [cls]
-    for name in _init_fields(cls):
+    for name in init_fields(cls):
         value = getattr(node, name)
         if type(value) is tuple:  # a body (or a composed program's programs)
             parts.append(tuple([kid._hash for kid in value]))

@@ -7,11 +7,10 @@ Everything that walks programs (printers, metrics, compilers, mutation operators
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Iterator
 from typing import Any, Generic, TypeVar
 
-from karel_lang.ast import Node
+from karel_lang.ast import Node, init_fields
 from karel_lang.errors import KarelValueError
 
 __all__ = ["Transformer", "Visitor", "children", "iter_nodes", "replace"]
@@ -32,18 +31,6 @@ def children(node: Node) -> tuple[Node, ...]:
     return tuple(out)
 
 
-# Constructor field names per node class, as a tuple (argument order) and a set (checks).
-_FIELDS: dict[type[Node], tuple[tuple[str, ...], frozenset[str]]] = {}
-
-
-def _fields(cls: type[Node]) -> tuple[tuple[str, ...], frozenset[str]]:
-    found = _FIELDS.get(cls)
-    if found is None:
-        names = tuple(f.name for f in dataclasses.fields(cls) if f.init)
-        found = _FIELDS[cls] = (names, frozenset(names))
-    return found
-
-
 def replace(node: N, **changes: Any) -> N:
     """A copy of `node` with some fields replaced (validated like any new node).
 
@@ -52,11 +39,11 @@ def replace(node: N, **changes: Any) -> N:
     re-derives the field list on each call (several times slower).
     """
     cls = type(node)
-    names, known = _fields(cls)
-    if not known.issuperset(changes):
-        unknown = sorted(set(changes) - known)
+    names = init_fields(cls)
+    unknown = [name for name in changes if name not in names]
+    if unknown:
         raise KarelValueError(
-            f"{cls.__name__} has no field {', '.join(map(repr, unknown))}; "
+            f"{cls.__name__} has no field {', '.join(map(repr, sorted(unknown)))}; "
             f"its fields are {', '.join(names)}"
         )
     return cls(*[changes[name] if name in changes else getattr(node, name) for name in names])

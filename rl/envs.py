@@ -28,10 +28,11 @@ from gymnasium import spaces
 
 from karel_lang.ast import Action, ActionKind, Program
 from karel_lang.errors import KarelValueError
-from karel_lang.interpreter import TaskHook, Termination, WorldBatch, compile_program, run_batch
+from karel_lang.interpreter import Termination, WorldBatch, compile_program, run_batch
 from karel_lang.interpreter.core import perceive
 from karel_lang.world import HPRL_CHANNELS, LELIS_CHANNELS, World
-from rl.tasks import StartState, Task, get_task
+from rl.evaluate import resolve_task
+from rl.tasks import StartState, Task
 
 __all__ = ["OBSERVATIONS", "KarelEnv"]
 
@@ -68,12 +69,7 @@ class KarelEnv(gym.Env[np.ndarray, np.int64]):
         params: Mapping[str, object] | None = None,
         render_mode: str | None = None,
     ) -> None:
-        if isinstance(task, Task):
-            if params:
-                raise KarelValueError("give task parameters in get_task(...) or here, not both")
-            self.task = task
-        else:
-            self.task = get_task(task, suite, **dict(params or {}))
+        self.task = resolve_task(task, suite, **dict(params or {}))
         if observation not in OBSERVATIONS:
             raise KarelValueError(
                 f"observation must be one of {', '.join(OBSERVATIONS)}, got {observation!r}"
@@ -101,11 +97,7 @@ class KarelEnv(gym.Env[np.ndarray, np.int64]):
         self.action_space = spaces.Discrete(len(_ACTION_KINDS))
         self._semantics = self.task.semantics
         self._params = self.task.rule_params
-        self._hook = TaskHook(
-            self.task.spec.step,
-            name=self.task.describe(),
-            mutates_markers=self.task.spec.mutates_markers,
-        )
+        self._hook = self.task.hook
         self._programs = tuple(compile_program(Program((Action(k),))) for k in _ACTION_KINDS)
         self._state: StartState | None = None
         self._config_seed = -1

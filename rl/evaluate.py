@@ -119,13 +119,7 @@ def _prepare(task: Task, seeds: tuple[int, ...] | None, semantics: Semantics) ->
     states = start_states(task, seeds)
     # The interpreter copies what it mutates; writeable copies avoid a copy on every call.
     batch = WorldBatch(states.walls.copy(), states.markers.copy(), states.agents.copy())
-    hook = TaskHook(
-        task.spec.step,
-        name=task.describe(),
-        mutates_markers=task.spec.mutates_markers,
-        step_actions=task.step_actions,
-    )
-    return _Prepared(states, batch, states.tstate.copy(), task.rule_params, hook, semantics)
+    return _Prepared(states, batch, states.tstate.copy(), task.rule_params, task.hook, semantics)
 
 
 def _seeds_for(task: Task, seeds: Sequence[int] | None, n_configs: int | None) -> tuple[int, ...]:
@@ -137,10 +131,7 @@ def _seeds_for(task: Task, seeds: Sequence[int] | None, n_configs: int | None) -
         return tuple(range(n_configs))
     if seeds is None:
         return task.default_seeds
-    chosen = tuple(int(s) for s in seeds)
-    if not chosen:
-        raise KarelValueError("evaluate on at least one configuration (seeds is empty)")
-    return chosen
+    return tuple(int(s) for s in seeds)  # start_states refuses an empty tuple
 
 
 class Evaluator:

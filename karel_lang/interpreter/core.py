@@ -159,10 +159,6 @@ def perceive(kind, walls, markers, row, col, direction):
     return 0 <= r < walls.shape[0] and 0 <= c < walls.shape[1] and not walls[r, c]
 
 
-# rl/envs.py imports the private name; `perceive` is the supported one.
-_perceive = perceive
-
-
 @numba.njit(cache=True)
 def _copy_flat(out, source):
     """Copy the C-contiguous array `source` into `out` (same shape) element by element."""

@@ -29,6 +29,7 @@ __all__ = [
     "empty_grids",
     "grid_size",
     "require",
+    "step_reach_marker",
     "total_markers",
 ]
 
@@ -149,3 +150,14 @@ def require(condition: bool, message: str) -> None:
     """Reject a parameter combination with a KarelValueError that says what is wrong."""
     if not condition:
         raise KarelValueError(message)
+
+
+@njit(cache=True)
+def step_reach_marker(walls, markers, agent, tstate, params, action):
+    """+1 and done the first time the agent stands on the marker cell (tstate[0:2]).
+
+    The rule of both suites' StairClimber (hprl) and Maze (hprl and lelis).
+    """
+    if action == 0 and agent[0] == tstate[0] and agent[1] == tstate[1]:
+        return 1.0, True
+    return 0.0, False

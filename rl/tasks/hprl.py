@@ -68,7 +68,6 @@ __all__ = [
     "step_four_corner",
     "step_harvester",
     "step_one_stroke",
-    "step_reach_marker",
     "step_seeder",
     "step_snake",
     "step_top_off",
@@ -151,14 +150,6 @@ def maze(seed: int, params: Mapping[str, Any]) -> StartState:
     markers[goal_row, goal_col] = 1
     tstate = np.array([goal_row, goal_col], np.int64)
     return StartState(walls, markers, start[0], start[1], EAST, tstate)
-
-
-@njit(cache=True)
-def step_reach_marker(walls, markers, agent, tstate, params, action):
-    """+1 and done the first time the agent stands on the marker cell (tstate[0:2])."""
-    if action == 0 and agent[0] == tstate[0] and agent[1] == tstate[1]:
-        return 1.0, True
-    return 0.0, False
 
 
 # --------------------------------------------------------------------------------------------

@@ -53,7 +53,6 @@ __all__ = [
     "step_door_key",
     "step_four_corners",
     "step_harvester",
-    "step_maze",
     "step_one_stroke",
     "step_seeder",
     "step_snake",
@@ -180,14 +179,6 @@ def maze(seed: int, params: Mapping[str, Any]) -> StartState:
     markers[goal_row, goal_col] = 1
     tstate = np.array([goal_row, goal_col], np.int64)
     return StartState(walls, markers, start[0], start[1], EAST, tstate)
-
-
-@njit(cache=True)
-def step_maze(walls, markers, agent, tstate, params, action):
-    """+1 and end on the marker cell."""
-    if action == 0 and agent[0] == tstate[0] and agent[1] == tstate[1]:
-        return 1.0, True
-    return 0.0, False
 
 
 # --------------------------------------------------------------------------------------------

@@ -21,9 +21,10 @@ from typing import Any
 import numpy as np
 
 from karel_lang.errors import KarelValueError
+from karel_lang.interpreter import ALL_ACTIONS, TaskHook
 from karel_lang.semantics import Semantics
 from rl.tasks import hprl, lelis
-from rl.tasks._common import StartState
+from rl.tasks._common import StartState, step_reach_marker
 
 __all__ = [
     "DEFAULT_SUITE",
@@ -131,7 +132,6 @@ def _no_params(values: Mapping[str, Any]) -> np.ndarray:
 # parameter values. The core skips the rule after any other action, so a rule listed here must
 # return (0.0, False) and change nothing after the others, in every reachable state.
 StepActions = Callable[[Mapping[str, Any]], tuple[int, ...]]
-ALL_ACTIONS = (0, 1, 2, 3, 4)
 
 
 def _on(*actions: int) -> StepActions:
@@ -221,7 +221,7 @@ TASKS: tuple[TaskSpec, ...] = (
     # ------------------------------------------------------------------------------- hprl
     TaskSpec(
         "StairClimber", _H, "+1 the first time the agent stands on the marker up the stairs",
-        hprl.stair_climber, hprl.step_reach_marker, 1, _grid(8, 8), step_actions=_MOVES,
+        hprl.stair_climber, step_reach_marker, 1, _grid(8, 8), step_actions=_MOVES,
     ),
     TaskSpec(
         "FourCorners", _H, "a marker in each corner; a marker elsewhere ends with no gain",
@@ -243,7 +243,7 @@ TASKS: tuple[TaskSpec, ...] = (
     ),
     TaskSpec(
         "Maze", _H, "+1 on reaching the marker of a DFS maze",
-        hprl.maze, hprl.step_reach_marker, 1, _grid(8, 8), step_actions=_MOVES,
+        hprl.maze, step_reach_marker, 1, _grid(8, 8), step_actions=_MOVES,
     ),
     TaskSpec(
         "CleanHouse", _H, "pick the 10 garbage markers of the 14x22 apartment",
@@ -293,7 +293,7 @@ TASKS: tuple[TaskSpec, ...] = (
     ),
     TaskSpec(
         "Maze", _L, "+1 on reaching the marker of a DFS maze (sparse)",
-        lelis.maze, lelis.step_maze, 10, _grid(12, 12), step_actions=_MOVES,
+        lelis.maze, step_reach_marker, 10, _grid(12, 12), step_actions=_MOVES,
     ),
     TaskSpec(
         "CleanHouse", _L, "pick the 11 markers of the 14x22 apartment; -1 for a put",
@@ -444,6 +444,16 @@ class Task:
     @property
     def max_return(self) -> float:
         return float(self.spec.max_return(self.params))
+
+    @property
+    def hook(self) -> TaskHook:
+        """The task's step rule as the interpreter's hook (what evaluation and envs run)."""
+        return TaskHook(
+            self.spec.step,
+            name=self.describe(),
+            mutates_markers=self.spec.mutates_markers,
+            step_actions=self.step_actions,
+        )
 
     @property
     def default_seeds(self) -> tuple[int, ...]:
