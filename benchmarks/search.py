@@ -21,6 +21,7 @@ interrupted benchmark continues where it stopped. Example:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -32,7 +33,7 @@ from pathlib import Path
 
 from karel_lang.config import parse_seeds
 from karel_lang.fileio import atomic_write_json
-from synth.api import SearchProblem, SearchResult
+from synth.api import SearchResult
 from synth.runner import RESULT_FILE, RunSpec, run_search
 
 # Published HC (10^6 evaluations, 32 seeds): final mean return and median evaluations to 1.0.
@@ -86,7 +87,7 @@ def _run(job: tuple[str, str, str, int, int, str, dict]) -> dict:
     from rl.evaluate import Evaluator
 
     evaluator = Evaluator(task, suite)
-    spec = RunSpec(method, SearchProblem(task, suite, evaluator.max_return), budget, seed, config)
+    spec = RunSpec(method, evaluator.search_problem(), budget, seed, config)
     resume = (Path(out_dir) / "checkpoint.json").exists()
     result = run_search(spec, evaluator, out_dir=out_dir, resume=resume, progress=False)
     return result.to_json()
@@ -97,9 +98,10 @@ def _throughput(task: str, suite: str, method: str, budget: int, seed: int, conf
     from rl.evaluate import Evaluator
 
     evaluator = Evaluator(task, suite)
-    warm = RunSpec(method, SearchProblem(task, suite, math.inf), 200, seed, config)
+    problem = dataclasses.replace(evaluator.search_problem(), max_return=math.inf)
+    warm = RunSpec(method, problem, 200, seed, config)
     run_search(warm, evaluator, progress=False)  # compiles the kernel and the task's rule
-    spec = RunSpec(method, SearchProblem(task, suite, math.inf), budget, seed, config)
+    spec = RunSpec(method, problem, budget, seed, config)
     result = run_search(spec, evaluator, progress=False)
     return result.evaluations / result.wall_time
 

@@ -15,7 +15,7 @@ from karel_lang.config import add_config_arguments, parse_seeds
 from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_json
 from karel_lang.printer import to_indented
-from synth.api import SearchProblem, SearchResult, get_strategy, strategy_names
+from synth.api import SearchResult, get_strategy, strategy_names
 from synth.runner import CHECKPOINT_FILE, RunSpec, run_search
 
 __all__ = ["register", "render_best"]
@@ -99,7 +99,7 @@ def _cmd_search(args: argparse.Namespace) -> int:
             raise KarelError("--gif writes OUT/best.gif: give --out DIR too")
         seeds = parse_seeds(args.seeds) if args.seeds else [args.seed]
         evaluator = _score_for(args.task, args.suite)  # validates the task name early
-        problem = SearchProblem(evaluator.task.name, evaluator.task.suite, evaluator.max_return)
+        problem = evaluator.search_problem()
         config = _method_config(args)
         jobs = []
         for seed in seeds:

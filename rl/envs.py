@@ -30,7 +30,7 @@ from karel_lang.ast import Action, ActionKind, Program
 from karel_lang.errors import KarelValueError
 from karel_lang.interpreter import Termination, WorldBatch, compile_program, run_batch
 from karel_lang.interpreter.core import perceive
-from karel_lang.world import HPRL_CHANNELS, LELIS_CHANNELS, World
+from karel_lang.world import World
 from rl.evaluate import resolve_task
 from rl.tasks import StartState, Task
 
@@ -40,10 +40,6 @@ OBSERVATIONS = ("grid", "perceptions")
 # The one-action programs a step runs, indexed by world action.
 _ACTION_KINDS = tuple(ActionKind)
 _CONFIG_SEED_HIGH = 2**31 - 1
-
-
-def _channels(task: Task) -> int:
-    return HPRL_CHANNELS if task.suite == "hprl" else LELIS_CHANNELS
 
 
 class KarelEnv(gym.Env[np.ndarray, np.int64]):
@@ -87,7 +83,7 @@ class KarelEnv(gym.Env[np.ndarray, np.int64]):
         self.configs = configs
         self.render_mode = render_mode
         height, width = self.task.shape
-        self._channels = _channels(self.task)
+        self._channels = self.task.spec.suite_spec.channels
         if observation == "grid":
             self.observation_space = spaces.Box(
                 0.0, 1.0, (self._channels, height, width), dtype=np.float32

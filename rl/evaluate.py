@@ -38,6 +38,7 @@ from karel_lang.interpreter import (
 from karel_lang.printer import to_line
 from karel_lang.semantics import Semantics
 from rl.tasks import StartStates, Task, get_task, start_states
+from synth.api import SearchProblem
 
 __all__ = ["Evaluation", "Evaluator", "evaluate", "mean_left_to_right", "resolve_task"]
 
@@ -178,6 +179,10 @@ class Evaluator:
     @property
     def max_return(self) -> float:
         return self.task.max_return
+
+    def search_problem(self) -> SearchProblem:
+        """What a search strategy may know of this task, from the task table."""
+        return SearchProblem(self.task.name, self.task.suite, self.max_return, self.task.spec.cem)
 
     @property
     def world_batch(self) -> WorldBatch:

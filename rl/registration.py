@@ -6,23 +6,19 @@ registers them all; `gym.make("rl.registration:karel-hprl/Maze-v0")` imports it 
 Keyword arguments of `gym.make` go to `rl.envs.KarelEnv` (`observation="perceptions"`,
 `configs=[...]`, `params={...}`, `render_mode=...`).
 
-Episodes are truncated after the suite's action budget: 500 actions for `hprl` (HPRL's 5
-sub-programs of 100 actions each), 10,000 for `lelis` (its call budget; every action is a
-call).
+Episodes are truncated after the suite's `max_episode_steps` (the task table): 500 actions
+for `hprl` (HPRL's 5 sub-programs of 100 actions each), 10,000 for `lelis` (its call budget;
+every action is a call).
 """
 
 from __future__ import annotations
-
-from collections.abc import Mapping
-from types import MappingProxyType
 
 import gymnasium as gym
 
 from rl.tasks import TASKS
 
-__all__ = ["ENV_IDS", "MAX_EPISODE_STEPS", "register_envs"]
+__all__ = ["ENV_IDS", "register_envs"]
 
-MAX_EPISODE_STEPS: Mapping[str, int] = MappingProxyType({"hprl": 500, "lelis": 10_000})
 ENV_IDS: tuple[str, ...] = tuple(spec.gym_id for spec in TASKS)
 
 
@@ -35,7 +31,7 @@ def register_envs() -> tuple[str, ...]:
             id=spec.gym_id,
             entry_point="rl.envs:KarelEnv",
             kwargs={"task": spec.name, "suite": spec.suite},
-            max_episode_steps=MAX_EPISODE_STEPS[spec.suite],
+            max_episode_steps=spec.suite_spec.max_episode_steps,
         )
     return ENV_IDS
 

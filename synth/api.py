@@ -14,7 +14,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -25,6 +25,7 @@ from synth.evaluator import BudgetedEvaluator
 from synth.registry import get_strategy, register_strategy, scoped_registry, strategy_names
 
 __all__ = [
+    "CEMSettings",
     "SearchProblem",
     "SearchResult",
     "Strategy",
@@ -37,13 +38,29 @@ __all__ = [
 AnyProgram = Program | ComposedProgram
 
 
+class CEMSettings(NamedTuple):
+    """One row of a CEM settings table: S, sigma, # elites (fraction), exp decay, D_I."""
+
+    population: int
+    sigma: float
+    elite_fraction: float
+    sigma_decay: bool
+    init: str
+
+
 @dataclass(frozen=True, slots=True)
 class SearchProblem:
-    """What a strategy may know about the task it searches for."""
+    """What a strategy may know about the task it searches for.
+
+    The layer that knows the task fills it in (`rl.evaluate.Evaluator.search_problem()` from
+    the task table); `synth` never looks tasks up itself.
+    """
 
     task: str
     suite: str
     max_return: float = 1.0
+    # The task's CEM settings row, when its suite has one (None: the CEM's own defaults).
+    cem: CEMSettings | None = None
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,8 @@ the latent cube the decoder was trained on, as HPRL's meta-policy does).
   remains. The reference also stops once the mean's program has held the maximum return for 10
   iterations; here the shared evaluator ends the search at the first evaluation that reaches
   the maximum, which comes first. S, sigma, elite fraction, decay and init default to the
-  paper's per-task settings for LEAPS-ours (HPRL appendix tables; `CEM_SETTINGS`).
+  task's row of its suite's CEM table (`rl.tasks.table`, carried in `SearchProblem.cem`:
+  the HPRL appendix's LEAPS-ours settings), and to `CEM_DEFAULTS` when the task has none.
 - **CEBS** (`cebs`, lelis-research/prog_policies `search/latent_cem.py` with the paper's
   arguments): a population of 64 latents from N(0, I); each iteration evaluates it, takes the
   16 best, and builds the next population from uniformly drawn elites + sigma·N(0, I) (sigma
@@ -39,7 +40,7 @@ import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
@@ -47,12 +48,11 @@ from karel_lang.ast import Program
 from karel_lang.config import option
 from karel_lang.errors import KarelError
 from karel_lang.printer import to_line
-from synth.api import Strategy
+from synth.api import CEMSettings, Strategy
 from synth.evaluator import SearchFinished
 
 __all__ = [
     "CEM_DEFAULTS",
-    "CEM_SETTINGS",
     "DEFAULT_MODEL_DIR",
     "BestSampled",
     "CEMSettings",
@@ -65,32 +65,6 @@ __all__ = [
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parent / "vae" / "pretrained" / "hprl-64"
 """Where a shipped model is looked for when `--model` is not given."""
 
-
-class CEMSettings(NamedTuple):
-    """One row of the paper's CEM tables: S, sigma, # elites (fraction), exp decay, D_I."""
-
-    population: int
-    sigma: float
-    elite_fraction: float
-    sigma_decay: bool
-    init: str
-
-
-CEM_SETTINGS: dict[str, CEMSettings] = {
-    # HPRL (ICML 2023) appendix, "LEAPS-ours experiment settings on Karel tasks".
-    "StairClimber": CEMSettings(32, 0.5, 0.05, True, "tiny_normal"),
-    "FourCorners": CEMSettings(32, 0.5, 0.1, True, "ones"),
-    "TopOff": CEMSettings(64, 0.25, 0.05, True, "tiny_normal"),
-    "Maze": CEMSettings(64, 0.1, 0.2, False, "ones"),
-    "CleanHouse": CEMSettings(64, 0.5, 0.05, True, "ones"),
-    "Harvester": CEMSettings(64, 0.5, 0.05, True, "ones"),
-    # "... on Karel-Hard tasks".
-    "DoorKey": CEMSettings(64, 0.5, 0.2, True, "ones"),
-    "OneStroke": CEMSettings(64, 0.5, 0.05, True, "ones"),
-    "Seeder": CEMSettings(64, 0.5, 0.05, True, "tiny_normal"),
-    "Snake": CEMSettings(32, 0.25, 0.05, False, "tiny_normal"),
-}
-"""The paper's per-task CEM settings for LEAPS-ours ("N(1, 0)" is LEAPS's `ones` init)."""
 
 CEM_DEFAULTS = CEMSettings(384, 1.0, 0.2, False, "normal")
 """For a task without a row: the reference configuration's defaults (HPRL `cfg_option_new_vae`)."""
@@ -235,7 +209,7 @@ class LatentCEM(_LatentStrategy):
 
     def settings(self) -> CEMSettings:
         """The task's table row with every explicitly given setting applied on top."""
-        base = CEM_SETTINGS.get(self.problem.task, CEM_DEFAULTS)
+        base = self.problem.cem or CEM_DEFAULTS
         given = {
             field: getattr(self.config, field)
             for field in CEMSettings._fields

@@ -23,7 +23,7 @@ from tqdm import tqdm
 from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_json, atomic_write_text
 from karel_lang.printer import to_indented
-from synth.api import AnyProgram, SearchProblem, SearchResult, get_strategy
+from synth.api import AnyProgram, CEMSettings, SearchProblem, SearchResult, get_strategy
 from synth.evaluator import BudgetedEvaluator, EvaluatorState, SearchFinished
 
 __all__ = ["CHECKPOINT_FILE", "RESULT_FILE", "RunSpec", "run_search"]
@@ -49,6 +49,7 @@ class RunSpec:
             "task": self.problem.task,
             "suite": self.problem.suite,
             "max_return": self.problem.max_return,
+            "cem": None if self.problem.cem is None else list(self.problem.cem),
             "budget": self.budget,
             "seed": self.seed,
             "config": self.config,
@@ -56,7 +57,13 @@ class RunSpec:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> RunSpec:
-        problem = SearchProblem(data["task"], data["suite"], float(data["max_return"]))
+        cem = data.get("cem")  # absent in runs written before the task table held CEM rows
+        problem = SearchProblem(
+            data["task"],
+            data["suite"],
+            float(data["max_return"]),
+            None if cem is None else CEMSettings(*cem),
+        )
         return cls(data["method"], problem, int(data["budget"]), int(data["seed"]), data["config"])
 
 

@@ -23,8 +23,10 @@ import numpy as np
 from karel_lang.errors import KarelValueError
 from karel_lang.interpreter import ALL_ACTIONS, TaskHook
 from karel_lang.semantics import Semantics
+from karel_lang.world import HPRL_CHANNELS, LELIS_CHANNELS
 from rl.tasks import hprl, lelis
 from rl.tasks._common import StartState, step_reach_marker
+from synth.api import CEMSettings
 
 __all__ = [
     "DEFAULT_SUITE",
@@ -80,9 +82,28 @@ class Param:
             raise KarelValueError(f"parameter {self.name} takes a number, got {value!r}") from None
 
 
+# LEAPS-ours' per-task CEM settings, from the HPRL (ICML 2023) appendix tables "LEAPS-ours
+# experiment settings on Karel tasks" and "... on Karel-Hard tasks" ("N(1, 0)" is LEAPS's
+# `ones` init).
+_CEM_LEAPS_OURS: Mapping[str, CEMSettings] = MappingProxyType(
+    {
+        "StairClimber": CEMSettings(32, 0.5, 0.05, True, "tiny_normal"),
+        "FourCorners": CEMSettings(32, 0.5, 0.1, True, "ones"),
+        "TopOff": CEMSettings(64, 0.25, 0.05, True, "tiny_normal"),
+        "Maze": CEMSettings(64, 0.1, 0.2, False, "ones"),
+        "CleanHouse": CEMSettings(64, 0.5, 0.05, True, "ones"),
+        "Harvester": CEMSettings(64, 0.5, 0.05, True, "ones"),
+        "DoorKey": CEMSettings(64, 0.5, 0.2, True, "ones"),
+        "OneStroke": CEMSettings(64, 0.5, 0.05, True, "ones"),
+        "Seeder": CEMSettings(64, 0.5, 0.05, True, "tiny_normal"),
+        "Snake": CEMSettings(32, 0.25, 0.05, False, "tiny_normal"),
+    }
+)
+
+
 @dataclass(frozen=True, slots=True)
 class SuiteSpec:
-    """Settings shared by all tasks of a suite."""
+    """Settings shared by all tasks of a suite: every per-suite fact lives here."""
 
     name: str
     # The interpreter's semantics preset (`karel_lang.semantics.PRESETS`): blocked moves,
@@ -91,6 +112,13 @@ class SuiteSpec:
     # Default evaluation configurations: seeds 0..n_configs-1.
     n_configs: int
     description: str
+    # Channels of the world tensor the suite's environments observe (SPEC §2's layouts).
+    channels: int
+    # Actions after which a registered gymnasium environment truncates an episode.
+    max_episode_steps: int
+    # Per-task CEM settings (`karel search --method cem` defaults), and where they come from.
+    cem: Mapping[str, CEMSettings]
+    cem_source: str
 
 
 SUITES: Mapping[str, SuiteSpec] = MappingProxyType(
@@ -103,6 +131,11 @@ SUITES: Mapping[str, SuiteSpec] = MappingProxyType(
             "rewards, marker caps 1 (2 for TopOff, DoorKey, Seeder), 500 calls and 100 actions "
             "per sub-program, mean over 10 configurations; configuration `seed` draws from "
             "RandomState(seed) in HPRL's generator order",
+            channels=HPRL_CHANNELS,
+            # HPRL's 5 sub-programs of 100 actions each.
+            max_episode_steps=500,
+            cem=_CEM_LEAPS_OURS,
+            cem_source="the HPRL paper's LEAPS-ours tables",
         ),
         "lelis": SuiteSpec(
             "lelis",
@@ -111,6 +144,13 @@ SUITES: Mapping[str, SuiteSpec] = MappingProxyType(
             description="Carvalho et al. (ICLR 2024) / LLM-GS: the 16 fixed start states of "
             "seeds 0..15 (RandomState(seed) in the reference's call order), -1 ends an episode, "
             "marker cap 10, 10,000 calls, WHILE repeat detector",
+            channels=LELIS_CHANNELS,
+            # The suite's call budget; every action is a call.
+            max_episode_steps=10_000,
+            # Carvalho et al. publish no CEM settings (their latent method is CEBS); the same
+            # tasks borrow LEAPS-ours' rows, a deliberate choice rather than a fallback.
+            cem=_CEM_LEAPS_OURS,
+            cem_source="LEAPS-ours' rows of the HPRL paper (Carvalho et al. publish none)",
         ),
     }
 )
@@ -188,6 +228,11 @@ class TaskSpec:
     @property
     def suite_spec(self) -> SuiteSpec:
         return SUITES[self.suite]
+
+    @property
+    def cem(self) -> CEMSettings | None:
+        """The suite's CEM settings row for this task (None: the CEM's defaults)."""
+        return self.suite_spec.cem.get(self.name)
 
     @property
     def semantics(self) -> Semantics:

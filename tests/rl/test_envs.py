@@ -14,8 +14,8 @@ from karel_lang.ast import Action, ActionKind, Program
 from karel_lang.errors import KarelError
 from rl.envs import KarelEnv
 from rl.evaluate import Evaluator, evaluate
-from rl.registration import ENV_IDS, MAX_EPISODE_STEPS, register_envs
-from rl.tasks import TASKS
+from rl.registration import ENV_IDS, register_envs
+from rl.tasks import SUITES, TASKS
 
 # SB3 inspects 3-D boxes as images and warns that ours (C×H×W 0/1 floats, 8×8 to 14×22) are
 # not 8-bit camera images; those warnings are about its default CNN, not about the env.
@@ -27,7 +27,7 @@ def test_ids_derive_from_the_table():
     assert register_envs() == ENV_IDS  # idempotent
     assert "karel-hprl/Maze-v0" in gym.registry and "karel-lelis/Snake-v0" in gym.registry
     spec = gym.spec("karel-lelis/Maze-v0")
-    assert spec.max_episode_steps == MAX_EPISODE_STEPS["lelis"]
+    assert spec.max_episode_steps == SUITES["lelis"].max_episode_steps
 
 
 @pytest.mark.parametrize("observation", ["grid", "perceptions"])
@@ -129,7 +129,7 @@ def test_truncation_and_render():
         _, _, terminated, truncated, _ = env.step(1)  # turning forever
         steps += 1
         assert not terminated
-    assert steps == MAX_EPISODE_STEPS["hprl"]
+    assert steps == SUITES["hprl"].max_episode_steps
     text = env.render()
     assert isinstance(text, str) and "facing" in text
     image = gym.make("karel-hprl/Seeder-v0", render_mode="rgb_array")

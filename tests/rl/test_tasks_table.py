@@ -117,3 +117,30 @@ def test_grid_size_parameter(size):
         for suite in ("hprl", "lelis"):
             task = get_task(name, suite, height=size, width=size)
             assert task.generate(1).walls.shape == (size, size)
+
+
+def test_cem_rows_are_the_papers_and_every_suite_chooses_explicitly():
+    from rl.evaluate import Evaluator
+
+    hprl = SUITES["hprl"].cem
+    assert hprl["Maze"] == (64, 0.1, 0.2, False, "ones")
+    assert hprl["Snake"] == (32, 0.25, 0.05, False, "tiny_normal")
+    assert set(hprl) == set(ALL_NAMES)
+    for suite in SUITES.values():
+        assert suite.cem_source  # each suite says where its rows come from
+        assert set(suite.cem) <= set(task_names(suite.name))
+    problem = Evaluator("TopOff", "lelis").search_problem()
+    assert (problem.task, problem.suite, problem.cem) == ("TopOff", "lelis", hprl["TopOff"])
+
+
+def test_suite_facts_reach_environments_and_registration():
+    import gymnasium as gym
+
+    import rl.registration  # noqa: F401 - registers the ids
+    from rl.envs import KarelEnv
+
+    for suite in SUITES.values():
+        env = KarelEnv("Maze", suite.name)
+        assert env.observation_space.shape[0] == suite.channels
+        spec = gym.spec(get_spec("Maze", suite.name).gym_id)
+        assert spec.max_episode_steps == suite.max_episode_steps

@@ -13,10 +13,9 @@ from karel_cli import main
 from karel_lang.ast import Program
 from karel_lang.errors import KarelError
 from karel_lang.printer import to_tokens
-from synth.api import SearchProblem, get_strategy
+from synth.api import CEMSettings, SearchProblem, get_strategy
 from synth.latent_search import (
     CEM_DEFAULTS,
-    CEM_SETTINGS,
     LatentCEM,
     cem_sigma,
     initial_mean,
@@ -96,23 +95,21 @@ def test_resume_equals_uninterrupted(
     assert json.loads((tmp_path / RESULT_FILE).read_text())["evaluations"] == 130
 
 
-def test_cem_settings_come_from_the_paper_tables_unless_given(model_dir: str) -> None:
-    assert CEM_SETTINGS["Maze"] == (64, 0.1, 0.2, False, "ones")
-    assert CEM_SETTINGS["Snake"] == (32, 0.25, 0.05, False, "tiny_normal")
-    assert len(CEM_SETTINGS) == 10
+def test_cem_settings_come_from_the_problem_unless_given(model_dir: str) -> None:
+    row = CEMSettings(64, 0.25, 0.05, True, "tiny_normal")
 
-    def settings(task: str, **config: object) -> tuple:
+    def settings(cem: CEMSettings | None, **config: object) -> tuple:
         strategy = LatentCEM(
             LatentCEM.Config(model=model_dir, **config),  # type: ignore[arg-type]
-            SearchProblem(task, "hprl"),
+            SearchProblem("TopOff", "hprl", cem=cem),
             None,  # type: ignore[arg-type]
             np.random.default_rng(0),
         )
         return strategy.settings()
 
-    assert settings("TopOff") == CEM_SETTINGS["TopOff"]
-    assert settings("TopOff", sigma=0.7, init="normal") == (64, 0.7, 0.05, True, "normal")
-    assert settings("SomethingElse") == CEM_DEFAULTS
+    assert settings(row) == row
+    assert settings(row, sigma=0.7, init="normal") == (64, 0.7, 0.05, True, "normal")
+    assert settings(None) == CEM_DEFAULTS
 
 
 def test_cem_sigma_schedule_and_initial_means() -> None:
