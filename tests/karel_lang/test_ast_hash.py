@@ -8,7 +8,7 @@ import pickle
 
 from hypothesis import given
 
-from karel_lang import strategies as kst
+from karel_lang import testing as kst
 from karel_lang.ast import Action, ActionKind, Node, Perception, PerceptionKind, Program, While
 from karel_lang.parser import parse
 from karel_lang.visitor import iter_nodes, replace

@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from karel_lang import strategies as kst
+from karel_lang import testing as kst
 from karel_lang.ast import ComposedProgram, Program
 from karel_lang.errors import KarelValueError
 from karel_lang.interpreter import (

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import pytest
 from hypothesis import given
 
-from karel_lang import strategies as kst
+from karel_lang import testing as kst
 from karel_lang.ast import ComposedProgram, Program
 from karel_lang.errors import KarelValueError
 from karel_lang.metrics import (

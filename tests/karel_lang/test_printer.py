@@ -6,7 +6,7 @@ import re
 
 from hypothesis import given
 
-from karel_lang import strategies as kst
+from karel_lang import testing as kst
 from karel_lang.ast import (
     Action,
     ActionKind,

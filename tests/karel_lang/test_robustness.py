@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from karel_lang import strategies as kst
+from karel_lang import testing as kst
 from karel_lang.ast import (
     Action,
     ActionKind,

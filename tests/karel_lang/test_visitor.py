@@ -7,7 +7,7 @@ from typing import Any
 import pytest
 from hypothesis import given
 
-from karel_lang import strategies as kst
+from karel_lang import testing as kst
 from karel_lang.ast import (
     Action,
     ActionKind,

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from karel_lang import parse
-from karel_lang import strategies as kst
+from karel_lang import testing as kst
 from karel_lang.printer import to_line, to_tokens
 from karel_lang.samplers import DatasetSampler
 from synth.dataset.rules import (

@@ -7,7 +7,7 @@ for itself), `max_body` the length of every body, and `min_count`/`max_count` th
 towards single actions and short bodies.
 
     from hypothesis import given
-    from karel_lang import strategies as kst
+    from karel_lang import testing as kst
 
     @given(kst.programs(max_depth=3, min_count=2, max_count=5))
     def test_something(program): ...
@@ -19,7 +19,7 @@ try:
     from hypothesis import strategies as st
 except ImportError as missing:  # hypothesis is a development dependency
     raise ImportError(
-        "karel_lang.strategies needs hypothesis; install it with pip install 'karel-prl[dev]'"
+        "karel_lang.testing needs hypothesis; install it with pip install 'karel-prl[dev]'"
     ) from missing
 
 from karel_lang.ast import (
