@@ -1,3 +1,3 @@
-"""Reinforcement learning: tasks as gymnasium environments, the HPRL meta environment, baselines."""
+"""Reinforcement learning: the task suites, evaluation on them, and gymnasium environments."""
 
 __all__: list[str] = []

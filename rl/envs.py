@@ -26,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from karel_lang.ast import Action, ActionKind, Program
+from karel_lang.ast import Action, ActionKind, PerceptionKind, Program
 from karel_lang.errors import KarelValueError
 from karel_lang.interpreter import Termination, WorldBatch, compile_program, run_batch
 from karel_lang.interpreter.core import perceive
@@ -89,7 +89,7 @@ class KarelEnv(gym.Env[np.ndarray, np.int64]):
                 0.0, 1.0, (self._channels, height, width), dtype=np.float32
             )
         else:
-            self.observation_space = spaces.MultiBinary(5)
+            self.observation_space = spaces.MultiBinary(len(PerceptionKind))
         self.action_space = spaces.Discrete(len(_ACTION_KINDS))
         self._semantics = self.task.semantics
         self._params = self.task.rule_params
@@ -183,7 +183,7 @@ class KarelEnv(gym.Env[np.ndarray, np.int64]):
         assert s is not None  # reset() ran: guaranteed by the callers
         if self.observation_kind == "perceptions":
             return np.array(
-                [perceive(k, s.walls, s.markers, s.row, s.col, s.direction) for k in range(5)],
+                [perceive(k, s.walls, s.markers, s.row, s.col, s.direction) for k in range(len(PerceptionKind))],
                 dtype=np.int8,
             )
         return s.world().to_lelis(self._channels).astype(np.float32)
