@@ -12,6 +12,7 @@ from collections.abc import Sequence
 
 from karel_cli import dataset, language, run, sample, search, tasks, tokens, vae, world
 from karel_lang.errors import KarelError
+from karel_lang.interrupts import Interrupted
 
 __all__ = ["build_parser", "entry_point", "main"]
 
@@ -44,9 +45,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         # The reader went away (e.g. `karel eval ... | head`): stop quietly, as Unix tools do.
         sys.stderr.close()
         return 0
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as error:
         print(f"karel {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return error.exit_status if isinstance(error, Interrupted) else 130
 
 
 def entry_point() -> None:

@@ -11,12 +11,12 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from karel_lang.config import add_config_arguments, parse_seeds
+from karel_lang.config import add_config_arguments, parse_seeds, positive_int
 from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_json
 from karel_lang.printer import to_indented
 from synth.api import SearchResult, get_strategy, strategy_names
-from synth.runner import CHECKPOINT_FILE, RunSpec, run_search
+from synth.runner import CHECKPOINT_FILE, RESULT_FILE, RunSpec, run_search
 
 __all__ = ["register", "render_best"]
 
@@ -79,66 +79,186 @@ def _summary(results: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def _cmd_search(args: argparse.Namespace) -> int:
-    if args.resume:
-        checkpoint = Path(args.resume) / CHECKPOINT_FILE
+GROUP_FILE = "group.json"
+SUMMARY_FILE = "summary.json"
+# Files whose presence means a folder already holds a run (ours, or one of a seed group).
+_RUN_FILES = (CHECKPOINT_FILE, RESULT_FILE, GROUP_FILE, SUMMARY_FILE)
+# What --resume may be combined with: how to show the run, not what it computes.
+_RESUME_FLAGS = {"resume", "no_progress", "json", "gif", "workers"}
+
+
+def _refuse_existing_run(out: str, force: bool) -> None:
+    """One policy for output folders: another run's files are never silently overwritten."""
+    directory = Path(out)
+    if directory.exists() and not directory.is_dir():
+        raise KarelError(f"--out {out} is a file, not a folder")
+    held = [name for name in _RUN_FILES if (directory / name).exists()]
+    held += [p.name for p in sorted(directory.glob("seed_*")) if p.is_dir()]
+    if held and not force:
+        raise KarelError(
+            f"--out {out} already holds a run ({', '.join(held)}); continue it with "
+            f"`karel search --resume {out}`, or start over with --force"
+        )
+
+
+def _flags_given_with_resume(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list:
+    """The options of `args` that differ from their defaults and --resume does not allow."""
+    given = []
+    for action in parser._actions:
+        if action.dest in _RESUME_FLAGS or action.dest == "help":
+            continue
+        if getattr(args, action.dest, action.default) != action.default:
+            given.append(action.option_strings[0] if action.option_strings else action.dest)
+    return given
+
+
+def _read_json(path: Path, what: str) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise KarelError(f"{path}: not a readable {what} ({error})") from None
+    if not isinstance(data, dict):
+        raise KarelError(f"{path}: not a {what} (a JSON object was expected)")
+    return data
+
+
+def _resume_jobs(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[dict], str]:
+    """Jobs that continue the run (or seed group) in --resume DIR, and the finished results."""
+    directory = Path(args.resume)
+    group = directory / GROUP_FILE
+    if group.exists():
+        stored = _read_json(group, "seed group file")
         try:
-            stored = json.loads(checkpoint.read_text(encoding="utf-8"))["spec"]
-        except (OSError, json.JSONDecodeError, KeyError) as error:
+            base, seeds = stored["spec"], [int(seed) for seed in stored["seeds"]]
+        except (KeyError, TypeError, ValueError) as error:
+            raise KarelError(f"{group}: not a seed group file (missing {error})") from None
+        jobs, finished = [], []
+        for seed in seeds:
+            out_dir = directory / f"seed_{seed}"
+            if (out_dir / RESULT_FILE).exists():
+                finished.append(_read_json(out_dir / RESULT_FILE, "result file"))
+                continue
+            resume = (out_dir / CHECKPOINT_FILE).exists()
+            jobs.append(
+                {"spec": {**base, "seed": seed}, "out_dir": str(out_dir), "resume": resume,
+                 "progress": False, "gif": args.gif}
+            )  # fmt: skip
+        return jobs, finished, "group"
+    checkpoint = directory / CHECKPOINT_FILE
+    if not checkpoint.exists():
+        finished = (
+            " (it has finished: see result.json)" if (directory / RESULT_FILE).exists() else ""
+        )
+        raise KarelError(f"--resume {args.resume}: no {CHECKPOINT_FILE} to resume{finished}")
+    stored = _read_json(checkpoint, "checkpoint")
+    if not isinstance(stored.get("spec"), dict):
+        raise KarelError(f"{checkpoint}: not a checkpoint (it has no run spec)")
+    job = {"spec": stored["spec"], "out_dir": args.resume, "resume": True,
+           "progress": not args.no_progress, "gif": args.gif}  # fmt: skip
+    return [job], [], "single"
+
+
+def _run_parallel(jobs: list[dict[str, Any]], workers: int, quiet: bool) -> list[dict]:
+    """Run jobs in worker processes; on an interrupt, let running ones checkpoint, then stop."""
+    import multiprocessing
+    import signal
+
+    from karel_lang.interrupts import Interrupted
+
+    results = []
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)))
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: _raise(Interrupted(signum)))
+    try:
+        futures = [pool.submit(_run_one, job) for job in jobs]
+        for future in futures:
+            result = future.result()
+            results.append(result)
+            if not quiet:
+                print(
+                    f"seed {result['seed']}: return {result['best_return']:.4f} after "
+                    f"{result['evaluations']} evaluations ({result['wall_time']:.1f} s)",
+                    file=sys.stderr,
+                )
+    except KeyboardInterrupt:
+        # Workers stop at their next step boundary with a checkpoint (SIGINT reached them
+        # too from the terminal; SIGTERM is passed on); queued seeds never start.
+        for child in multiprocessing.active_children():
+            child.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        pool.shutdown(wait=True)
+    return results
+
+
+def _raise(error: BaseException) -> None:
+    raise error
+
+
+def _cmd_search(args: argparse.Namespace) -> int:
+    parser = args.parser
+    if args.resume:
+        conflicting = _flags_given_with_resume(parser, args)
+        if conflicting:
             raise KarelError(
-                f"--resume {args.resume}: no readable {CHECKPOINT_FILE} ({error})"
-            ) from None
-        jobs = [
-            {"spec": stored, "out_dir": args.resume, "resume": True,
-             "progress": not args.no_progress, "gif": args.gif}
-        ]  # fmt: skip
+                f"--resume takes the run's settings from its checkpoint; drop "
+                f"{', '.join(conflicting)} (only --no-progress, --json, --gif and --workers "
+                "go with --resume)"
+            )
+        jobs, finished, kind = _resume_jobs(args)
+        group_dir = args.resume if kind == "group" else None
     else:
         if args.task is None:
             raise KarelError("--task is required (see `karel tasks` for the names)")
         if args.gif and args.out is None:
             raise KarelError("--gif writes OUT/best.gif: give --out DIR too")
+        if args.out is not None:
+            _refuse_existing_run(args.out, args.force)
         seeds = parse_seeds(args.seeds) if args.seeds else [args.seed]
         evaluator = _score_for(args.task, args.suite)  # validates the task name early
         problem = evaluator.search_problem()
         config = _method_config(args)
-        jobs = []
+        jobs, finished = [], []
+        group_dir = args.out if args.out is not None and len(seeds) > 1 else None
         for seed in seeds:
             out_dir = args.out
-            if out_dir is not None and len(seeds) > 1:
-                out_dir = str(Path(out_dir) / f"seed_{seed}")
+            if group_dir is not None:
+                out_dir = str(Path(group_dir) / f"seed_{seed}")
             spec = RunSpec(args.method, problem, args.budget, seed, config)
             jobs.append(
                 {"spec": spec.to_json(), "out_dir": out_dir, "resume": False,
                  "progress": not args.no_progress and len(seeds) == 1, "gif": args.gif}
             )  # fmt: skip
-    if len(jobs) == 1:
-        try:
+        if group_dir is not None:
+            base = RunSpec(args.method, problem, args.budget, seeds[0], config).to_json()
+            Path(group_dir).mkdir(parents=True, exist_ok=True)
+            atomic_write_json(Path(group_dir) / GROUP_FILE, {"spec": base, "seeds": seeds})
+    where = group_dir if group_dir is not None else (jobs[0]["out_dir"] if jobs else None)
+    try:
+        if len(jobs) == 1 and group_dir is None:
             results = [_run_one(jobs[0])]
-        except KeyboardInterrupt:
-            where = jobs[0]["out_dir"]
-            if where is not None and (Path(where) / CHECKPOINT_FILE).exists():
-                print(f"interrupted; continue with: karel search --resume {where}", file=sys.stderr)
-            raise
-    else:
-        workers = args.workers or os.cpu_count() or 1
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        elif jobs:
+            results = _run_parallel(jobs, args.workers or os.cpu_count() or 1, args.json)
+        else:
             results = []
-            for result in pool.map(_run_one, jobs):
-                results.append(result)
-                if not args.json:
-                    print(
-                        f"seed {result['seed']}: return {result['best_return']:.4f} after "
-                        f"{result['evaluations']} evaluations ({result['wall_time']:.1f} s)",
-                        file=sys.stderr,
-                    )
+    except KeyboardInterrupt:
+        if where is not None:
+            print(f"interrupted; continue with: karel search --resume {where}", file=sys.stderr)
+        raise
+    results = sorted(finished + results, key=lambda r: r["seed"])
     summary = _summary(results)
-    if args.out is not None and len(results) > 1:
-        atomic_write_json(Path(args.out) / "summary.json", summary)
+    if group_dir is not None:
+        atomic_write_json(Path(group_dir) / SUMMARY_FILE, summary)
     if args.json:
-        print(json.dumps(summary if len(results) > 1 else results[0], indent=2))
+        print(
+            json.dumps(
+                summary if group_dir is not None or len(results) > 1 else results[0], indent=2
+            )
+        )
         return 0
     for result in results:
-        if len(results) == 1:
+        if len(results) == 1 and group_dir is None:
             from karel_lang.parser import parse_any
 
             program = result["best_program"]
@@ -150,15 +270,15 @@ def _cmd_search(args: argparse.Namespace) -> int:
             f"return {result['best_return']:.4f}, {status}, {result['evaluations']} evaluations "
             f"in {result['wall_time']:.1f} s"
         )
-    if len(results) > 1:
+    if group_dir is not None or len(results) > 1:
         median = summary["median_evaluations_to_solve"]
         print(
             f"{len(results)} seeds: mean return {summary['mean_return']:.4f} ± "
             f"{summary['std_return']:.4f}; solved {summary['solved']}/{len(results)}"
             + (f", median {median:g} evaluations to solve" if median is not None else "")
         )
-    if jobs[0]["out_dir"] is not None:
-        print(f"results in {args.out or args.resume}")
+    if where is not None:
+        print(f"results in {where}")
     return 0
 
 
@@ -179,7 +299,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--method", default="hc", choices=strategy_names(), help="search strategy (default hc)"
     )
     parser.add_argument(
-        "--budget", type=int, default=1_000_000,
+        "--budget", type=positive_int, default=1_000_000,
         help="program evaluations allowed (default 1000000, the HC paper's)",
     )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -187,12 +307,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--seeds", help="several seeds, e.g. 1-32 or 0,3,5-7: run in parallel, report mean ± std"
     )
     parser.add_argument(
-        "--workers", type=int, help="worker processes for --seeds (default: all CPU cores)"
-    )
-    parser.add_argument("--out", help="directory for results and checkpoints")
+        "--workers", type=positive_int,
+        help="worker processes for --seeds (default: all CPU cores)",
+    )  # fmt: skip
     parser.add_argument(
-        "--resume", metavar="DIR", help="continue the interrupted run whose checkpoint is in DIR"
+        "--out", help="directory for results and checkpoints (refused if it holds another run)"
     )
+    parser.add_argument(
+        "--force", action="store_true", help="with --out: overwrite the run already there"
+    )
+    parser.add_argument(
+        "--resume", metavar="DIR",
+        help="continue the interrupted run (or seed group) in DIR, with its own settings; "
+        "finished seeds are kept",
+    )  # fmt: skip
     parser.add_argument("--gif", action="store_true", help="also write OUT/best.gif")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -208,4 +336,4 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         note = f"(some also apply to: {', '.join(sharing)})" if sharing else None
         group = parser.add_argument_group(f"--method {name} options", note)
         add_config_arguments(group, config, seen=seen)
-    parser.set_defaults(handler=_cmd_search)
+    parser.set_defaults(handler=_cmd_search, parser=parser)

@@ -183,7 +183,10 @@ class KarelEnv(gym.Env[np.ndarray, np.int64]):
         assert s is not None  # reset() ran: guaranteed by the callers
         if self.observation_kind == "perceptions":
             return np.array(
-                [perceive(k, s.walls, s.markers, s.row, s.col, s.direction) for k in range(len(PerceptionKind))],
+                [
+                    perceive(k, s.walls, s.markers, s.row, s.col, s.direction)
+                    for k in range(len(PerceptionKind))
+                ],
                 dtype=np.int8,
             )
         return s.world().to_lelis(self._channels).astype(np.float32)

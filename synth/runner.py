@@ -4,7 +4,11 @@ A run directory holds `checkpoint.json` while the search runs (rewritten atomica
 strategy steps) and `result.json` + `best.karel` when it ends. `resume` continues from the
 checkpoint; because checkpoints are taken only between steps and hold the RNG state, the
 strategy state and the evaluator state, a resumed run ends with the same result as an
-uninterrupted run with the same seed.
+uninterrupted run with the same seed. `best.karel` is rewritten with every checkpoint, so the
+best program so far survives even a hard kill.
+
+On Ctrl-C or SIGTERM the run finishes its current step, writes a checkpoint and `best.karel`,
+and raises `karel_lang.interrupts.Interrupted` (a second signal stops it at once).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from tqdm import tqdm
 
 from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_json, atomic_write_text
+from karel_lang.interrupts import deferred_interrupts
 from karel_lang.printer import to_indented
 from synth.api import AnyProgram, CEMSettings, SearchProblem, SearchResult, get_strategy
 from synth.evaluator import BudgetedEvaluator, EvaluatorState, SearchFinished
@@ -130,6 +135,8 @@ def run_search(
     def save_checkpoint(wall_time: float) -> None:
         if directory is None:
             return
+        if evaluator.best_program is not None:
+            atomic_write_text(directory / BEST_FILE, to_indented(evaluator.best_program))
         atomic_write_json(
             directory / CHECKPOINT_FILE,
             {
@@ -156,24 +163,29 @@ def run_search(
     steps = 0
     interrupted = False
     try:
-        if not started:
-            strategy.start()
-            save_checkpoint(elapsed_before + time.perf_counter() - start_time)
-        while True:
-            strategy.step()
-            steps += 1
-            if progress:
-                bar.update(evaluator.evaluations - shown)
-                shown = evaluator.evaluations
-                bar.set_postfix(best=f"{evaluator.best_return:.4f}", refresh=False)
-            now = time.perf_counter()
-            if stop_after_steps is not None and steps >= stop_after_steps:
-                save_checkpoint(elapsed_before + now - start_time)
-                interrupted = True
-                break
-            if now - last_checkpoint >= checkpoint_seconds:
-                save_checkpoint(elapsed_before + now - start_time)
-                last_checkpoint = now
+        with deferred_interrupts() as signals:
+            if not started:
+                strategy.start()
+                save_checkpoint(elapsed_before + time.perf_counter() - start_time)
+            signals.raise_if_requested()
+            while True:
+                strategy.step()
+                steps += 1
+                if signals.requested:
+                    save_checkpoint(elapsed_before + time.perf_counter() - start_time)
+                    signals.raise_if_requested()
+                if progress:
+                    bar.update(evaluator.evaluations - shown)
+                    shown = evaluator.evaluations
+                    bar.set_postfix(best=f"{evaluator.best_return:.4f}", refresh=False)
+                now = time.perf_counter()
+                if stop_after_steps is not None and steps >= stop_after_steps:
+                    save_checkpoint(elapsed_before + now - start_time)
+                    interrupted = True
+                    break
+                if now - last_checkpoint >= checkpoint_seconds:
+                    save_checkpoint(elapsed_before + now - start_time)
+                    last_checkpoint = now
     except SearchFinished:
         pass
     finally:
