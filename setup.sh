@@ -9,7 +9,7 @@ if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv
 fi
 .venv/bin/python -m pip install --quiet --upgrade pip
-# torch is pinned in requirements-torch.txt once the VAE lands: the CPU build on this machine's disk.
+# torch is pinned (torch==2.13.0) in pyproject.toml: the CPU build, not the multi-GB CUDA one.
 .venv/bin/python -m pip install --quiet -e '.[dev]'
 if [ "${1:-}" != "--no-run" ]; then
   # The main job: hill climbing solves the lelis CleanHouse task; the program is printed and

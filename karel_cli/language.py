@@ -6,7 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from karel_cli.status import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_OK
 from karel_lang.errors import KarelError, KarelSyntaxError
+from karel_lang.fileio import atomic_write_text
 from karel_lang.parser import parse_any
 from karel_lang.printer import to_indented, to_line
 
@@ -45,11 +47,11 @@ def _cmd_parse(args: argparse.Namespace) -> int:
             print(f"{error.location()}: {error.message}")
             if not args.quiet:
                 print(error.context)
-            status = 1
+            status = EXIT_BAD_INPUT
             continue
         except KarelError as error:
             print(str(error))
-            status = 1
+            status = EXIT_BAD_INPUT
             continue
         if args.verbose:
             print(f"{path}: ok: {to_line(program)}")
@@ -57,10 +59,25 @@ def _cmd_parse(args: argparse.Namespace) -> int:
 
 
 def _cmd_fmt(args: argparse.Namespace) -> int:
-    program = read_program_file(args.file)
-    text = to_line(program) + "\n" if args.style == "line" else to_indented(program)
-    sys.stdout.write(text)
-    return 0
+    if (args.check or args.write) and "-" in args.files:
+        raise KarelError("--check and --write work on files, not on standard input ('-')")
+    if args.check and args.write:
+        raise KarelError("give --check or --write, not both")
+    unformatted = []
+    for path in args.files:
+        program = read_program_file(path)
+        text = to_line(program) + "\n" if args.style == "line" else to_indented(program)
+        if not (args.check or args.write):
+            sys.stdout.write(text)
+        elif read_text_file(path) != text:
+            unformatted.append(path)
+            if args.write:
+                atomic_write_text(Path(path), text)
+    for path in unformatted:
+        print(f"{'reformatted' if args.write else 'would reformat'} {path}")
+    if args.check and unformatted:
+        return EXIT_CHECK_FAILED
+    return EXIT_OK
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -68,7 +85,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "parse",
         help="check that program files parse",
         description="Parse each FILE; print FILE:LINE:COL: message for every invalid one. "
-        "Exit status 1 if any file is invalid, 0 if all are valid.",
+        "Exit status 2 if any file is invalid, 0 if all are valid.",
     )
     parser.add_argument("files", nargs="+", metavar="FILE", help="program files ('-' = stdin)")
     parser.add_argument("-q", "--quiet", action="store_true", help="omit the caret context")
@@ -79,10 +96,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     parser = subparsers.add_parser(
         "fmt",
-        help="pretty-print a program",
-        description="Print the program in FILE in the canonical one-line form or indented.",
+        help="pretty-print programs, or check or rewrite their layout",
+        description="Print the program in each FILE in the canonical one-line form or "
+        "indented; with --check, list the files not in that form (exit status 1 if any); "
+        "with --write, rewrite them in place (atomically).",
     )
-    parser.add_argument("file", metavar="FILE", help="program file ('-' = stdin)")
+    parser.add_argument("files", nargs="+", metavar="FILE", help="program files ('-' = stdin)")
+    parser.add_argument(
+        "--check", action="store_true", help="change nothing; exit 1 if a file would change"
+    )
+    parser.add_argument("--write", action="store_true", help="rewrite the files in place")
     parser.add_argument(
         "--style",
         choices=("line", "indent"),

@@ -336,4 +336,4 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         note = f"(some also apply to: {', '.join(sharing)})" if sharing else None
         group = parser.add_argument_group(f"--method {name} options", note)
         add_config_arguments(group, config, seen=seen)
-    parser.set_defaults(handler=_cmd_search, parser=parser)
+    parser.set_defaults(handler=_cmd_search)

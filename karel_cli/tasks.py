@@ -12,6 +12,7 @@ import sys
 from collections.abc import Sequence
 
 from karel_cli.language import read_program_file, read_text_file
+from karel_cli.status import EXIT_BAD_INPUT
 from karel_lang.config import parse_seeds
 from karel_lang.errors import KarelSyntaxError, KarelValueError
 from karel_lang.parser import parse_any
@@ -78,7 +79,7 @@ def _eval_batch(evaluator, path: str) -> int:  # evaluator: rl.evaluate.Evaluato
         except KarelSyntaxError as error:
             where = f"{path}:{number}:{error.column}"
             print(json.dumps({"program": source, "error": f"{where}: {error.message}"}))
-            status = 1
+            status = EXIT_BAD_INPUT
             continue
         result = evaluator.evaluate(program)
         record = {

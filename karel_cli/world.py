@@ -8,6 +8,7 @@ import sys
 import numpy as np
 
 from karel_cli.language import read_text_file
+from karel_cli.status import EXIT_BAD_INPUT
 from karel_lang.errors import KarelError, KarelWorldError
 from karel_lang.kworld import format_kworld, parse_kworld, save_kworld
 from karel_lang.render import DEFAULT_CELL, render_ascii, render_png
@@ -39,11 +40,11 @@ def _cmd_check(args: argparse.Namespace) -> int:
             print(f"{error.location()}: {error.message}")
             if error.context and not args.quiet:
                 print(error.context)
-            status = 1
+            status = EXIT_BAD_INPUT
             continue
         except KarelError as error:
             print(str(error))
-            status = 1
+            status = EXIT_BAD_INPUT
             continue
         if args.verbose:
             height, width = world.shape

@@ -45,19 +45,19 @@ def test_parse_valid_files(capsys: pytest.CaptureFixture[str], files: dict[str, 
 
 def test_parse_invalid_file(capsys: pytest.CaptureFixture[str], files: dict[str, Path]) -> None:
     status, out, _ = run(capsys, "parse", str(files["good"]), str(files["bad"]))
-    assert status == 1
+    assert status == 2
     lines = out.splitlines()
     assert lines[0].startswith(f"{files['bad']}:3:5: expected one of 'move', ")
     assert lines[0].endswith("found 'w)'")
     assert lines[1:] == ["        w)", "        ^^"]
     status, out, _ = run(capsys, "parse", "-q", str(files["bad"]), str(files["good"]))
-    assert status == 1 and len(out.splitlines()) == 1
+    assert status == 2 and len(out.splitlines()) == 1
 
 
 def test_parse_paper_listing_with_a_typo(capsys: pytest.CaptureFixture[str]) -> None:
     path = PAPER / "seeder_hprl_ppo_missing_m_close.karel"
     status, out, _ = run(capsys, "parse", "-q", str(path))
-    assert status == 1
+    assert status == 2
     assert out.startswith(f"{path}:35:1: expected one of 'm)', ")
 
 
@@ -66,7 +66,7 @@ def test_parse_unreadable_files(
 ) -> None:
     missing = tmp_path / "missing.karel"
     status, out, _ = run(capsys, "parse", str(missing), str(files["binary"]))
-    assert status == 1
+    assert status == 2
     first, second = out.splitlines()
     assert first.startswith(f"{missing}: cannot read")
     assert second.startswith(f"{files['binary']}: not UTF-8")
@@ -75,7 +75,7 @@ def test_parse_unreadable_files(
 def test_parse_stdin(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr("sys.stdin", io.StringIO("DEF run m( move"))
     status, out, _ = run(capsys, "parse", "-q", "-")
-    assert status == 1 and out.startswith("-:1:16: expected one of 'm)'")
+    assert status == 2 and out.startswith("-:1:16: expected one of 'm)'")
 
 
 def test_fmt_styles(capsys: pytest.CaptureFixture[str], files: dict[str, Path]) -> None:

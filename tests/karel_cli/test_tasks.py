@@ -50,7 +50,7 @@ def test_eval_batch(tmp_path, capsys):
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     status = main(["eval", "--batch", str(path), "--task", "Maze", "--suite", "lelis"])
     records = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
-    assert status == 1  # one line does not parse
+    assert status == 2  # one line does not parse
     assert [r["program"] for r in records] == [
         WALK, "DEF run m( turnLeft m)", "DEF run m( move", "DEF run m( move m)",
     ]  # fmt: skip

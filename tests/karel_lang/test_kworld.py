@@ -227,12 +227,12 @@ def test_cli_world_show_check_random(tmp_path: Path, capsys: pytest.CaptureFixtu
 
     bad = tmp_path / "bad.kworld"
     bad.write_text("***\n*x*\n")
-    assert main(["world", "check", str(path), str(bad), "-v"]) == 1
+    assert main(["world", "check", str(path), str(bad), "-v"]) == 2
     out = capsys.readouterr().out
     assert f"{path}: ok: 8×8" in out
     assert f"{bad}:2:2: unknown cell character 'x'" in out
     assert "\n    *x*\n     ^\n" in out  # the caret context
-    assert main(["world", "check", "-q", str(bad), str(tmp_path / "none.kworld")]) == 1
+    assert main(["world", "check", "-q", str(bad), str(tmp_path / "none.kworld")]) == 2
     out = capsys.readouterr().out
     assert "    *x*" not in out and "cannot read" in out
 
