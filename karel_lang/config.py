@@ -23,14 +23,81 @@ __all__ = [
     "option",
     "parse_seeds",
     "positive_int",
+    "validate_config",
 ]
 
 C = TypeVar("C")
 
 
-def option(default: Any, help: str, **kwargs: Any) -> Any:
-    """A dataclass field with a default and a one-line help for the CLI and docs."""
-    return dataclasses.field(default=default, metadata={"help": help, **kwargs})
+def option(
+    default: Any,
+    help: str,
+    *,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    above: float | None = None,
+    **kwargs: Any,
+) -> Any:
+    """A dataclass field with a default and a one-line help for the CLI and docs.
+
+    `minimum`/`maximum` bound a number inclusively and `above` exclusively (e.g. a standard
+    deviation: `above=0`); the CLI checks them when it parses a flag (and `--help` shows them),
+    `validate_config` when a config is built another way.
+    """
+    bounds = {"minimum": minimum, "maximum": maximum, "above": above}
+    metadata = {"help": help, **{k: v for k, v in bounds.items() if v is not None}, **kwargs}
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def _range_text(metadata: Any) -> str:
+    parts = []
+    if "above" in metadata:
+        parts.append(f"> {metadata['above']:g}")
+    if "minimum" in metadata:
+        parts.append(f">= {metadata['minimum']:g}")
+    if "maximum" in metadata:
+        parts.append(f"<= {metadata['maximum']:g}")
+    return " and ".join(parts)
+
+
+def _range_error(name: str, value: Any, metadata: Any) -> str | None:
+    """Why `value` is outside field `name`'s range (None when it is inside)."""
+    if value is None or isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    inside = (
+        ("above" not in metadata or value > metadata["above"])
+        and ("minimum" not in metadata or value >= metadata["minimum"])
+        and ("maximum" not in metadata or value <= metadata["maximum"])
+    )
+    return None if inside else f"{name} must be {_range_text(metadata)}, got {value:g}".lstrip()
+
+
+def validate_config(config: Any) -> Any:
+    """`config` itself, or a KarelValueError naming the first field outside its range."""
+    for f in dataclasses.fields(config):
+        problem = _range_error(f.name, getattr(config, f.name), f.metadata)
+        if problem is not None:
+            raise KarelValueError(problem)
+    return config
+
+
+def _checked(kind: Any, flag: str, metadata: Any) -> Any:
+    """An argparse `type` that converts with `kind` and enforces the field's range."""
+    if not _range_text(metadata):
+        return kind
+
+    def convert(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a {kind.__name__}, got {text!r}") from None
+        problem = _range_error("", value, metadata)  # argparse names the flag itself
+        if problem is not None:
+            raise argparse.ArgumentTypeError(problem)
+        return value
+
+    convert.__name__ = kind.__name__  # argparse names the type in its messages
+    return convert
 
 
 def config_help(config_type: type, name: str) -> str:
@@ -76,7 +143,10 @@ def add_config_arguments(
             seen.add(flag)
         kind = _scalar_type(hints[f.name])
         default = f.default if f.default is not dataclasses.MISSING else None
-        help_text = f"{f.metadata.get('help', '')} (default: {default})"
+        limits = _range_text(f.metadata)
+        help_text = (
+            f"{f.metadata.get('help', '')} (default: {default}{'; ' + limits if limits else ''})"
+        )
         if kind is bool:
             parser.add_argument(
                 flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None,
@@ -85,8 +155,9 @@ def add_config_arguments(
         else:
             choices = f.metadata.get("choices")
             parser.add_argument(
-                flag, dest=f.name, type=kind, default=None, choices=choices, help=help_text
-            )
+                flag, dest=f.name, type=_checked(kind, flag, f.metadata), default=None,
+                choices=choices, help=help_text,
+            )  # fmt: skip
 
 
 def config_from_args(config_type: type[C], args: argparse.Namespace, **overrides: Any) -> C:
@@ -97,7 +168,7 @@ def config_from_args(config_type: type[C], args: argparse.Namespace, **overrides
         if value is not None:
             values[f.name] = value
     values.update(overrides)
-    return config_type(**values)
+    return validate_config(config_type(**values))
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -131,5 +202,5 @@ def positive_int(text: str) -> int:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
     if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a number >= 1, got {value}")
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value

@@ -54,10 +54,14 @@ class HillClimbing(Strategy):
 
     @dataclass(frozen=True)
     class Config:
-        k: int = option(250, "neighbours drawn per iteration")
-        max_depth: int = option(4, "neighbours keep depth <= this (program node counts 1)")
-        max_sequence: int = option(6, "neighbours keep every body <= this many statements")
-        max_tokens: int = option(45, "neighbours keep <= this many tokens")
+        k: int = option(250, "neighbours drawn per iteration", minimum=1)
+        max_depth: int = option(
+            4, "neighbours keep depth <= this (program node counts 1)", minimum=1
+        )
+        max_sequence: int = option(
+            6, "neighbours keep every body <= this many statements", minimum=1
+        )
+        max_tokens: int = option(45, "neighbours keep <= this many tokens", minimum=5)
         initial_program: str | None = option(
             None, "start the first climb from this program (line form) instead of a random one"
         )
@@ -128,8 +132,8 @@ class ScheduledHillClimbing(HillClimbing):
 
     @dataclass(frozen=True)
     class Config(HillClimbing.Config):
-        start_k: int = option(32, "neighbourhood size at the start of the budget")
-        end_k: int = option(2048, "neighbourhood size at the end of the budget")
+        start_k: int = option(32, "neighbourhood size at the start of the budget", minimum=1)
+        end_k: int = option(2048, "neighbourhood size at the end of the budget", minimum=1)
 
     def _k_for_climb(self) -> int:
         evaluate = self.evaluate

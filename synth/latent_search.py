@@ -152,8 +152,8 @@ class BestSampled(_LatentStrategy):
     class Config:
         model: str | None = option(None, _MODEL_HELP)
         squash: bool = option(False, _SQUASH_HELP)
-        samples: int = option(1000, "latents to decode and evaluate")
-        batch: int = option(250, "latents decoded per step (between checkpoints)")
+        samples: int = option(1000, "latents to decode and evaluate", minimum=1)
+        batch: int = option(250, "latents decoded per step (between checkpoints)", minimum=1)
 
     def start(self) -> None:
         self._setup()
@@ -184,10 +184,13 @@ class LatentCEM(_LatentStrategy):
     class Config:
         model: str | None = option(None, _MODEL_HELP)
         squash: bool = option(False, _SQUASH_HELP)
-        population: int | None = option(None, _POPULATION_HELP)
-        sigma: float | None = option(None, _SIGMA_HELP)
+        population: int | None = option(None, _POPULATION_HELP, minimum=1)
+        sigma: float | None = option(None, _SIGMA_HELP, above=0)
         elite_fraction: float | None = option(
-            None, "share of the population kept as elites (None: the paper's per-task value)"
+            None,
+            "share of the population kept as elites (None: the paper's per-task value)",
+            above=0,
+            maximum=1,
         )
         sigma_decay: bool | None = option(
             None, "decay sigma exponentially to final_sigma (None: the paper's per-task value)"
@@ -197,9 +200,9 @@ class LatentCEM(_LatentStrategy):
             "initial mean: normal, tiny_normal or ones (None: the paper's per-task value)",
             choices=_INITS,
         )
-        final_sigma: float = option(0.1, "sigma after the decay")
-        decay_iterations: int = option(500, "iterations over which sigma decays")
-        max_iterations: int = option(1000, "iterations of one CEM run")
+        final_sigma: float = option(0.1, "sigma after the decay", above=0)
+        decay_iterations: int = option(500, "iterations over which sigma decays", minimum=1)
+        max_iterations: int = option(1000, "iterations of one CEM run", minimum=1)
         reduction: str = option(
             "weighted_mean",
             "new mean from the elites: weighted_mean (by return) or mean",
@@ -284,11 +287,11 @@ class CrossEntropyBeamSearch(_LatentStrategy):
     class Config:
         model: str | None = option(None, _MODEL_HELP)
         squash: bool = option(False, _SQUASH_HELP)
-        population: int | None = option(None, _POPULATION_HELP)
-        elites: int = option(16, "best latents kept per iteration")
-        sigma: float | None = option(None, _SIGMA_HELP)
+        population: int | None = option(None, _POPULATION_HELP, minimum=1)
+        elites: int = option(16, "best latents kept per iteration", minimum=1)
+        sigma: float | None = option(None, _SIGMA_HELP, above=0)
         restart_after: int = option(
-            5, "restart after this many iterations without elite-mean improvement"
+            5, "restart after this many iterations without elite-mean improvement", minimum=1
         )
 
     @property

@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from karel_lang.ast import Action, If, IfElse, Node, Not, Program, Repeat, Stmt, While
+from karel_lang.errors import KarelValueError
 from karel_lang.metrics import measure
 from karel_lang.samplers import LelisSampler, Slot
 from karel_lang.visitor import replace
@@ -39,6 +40,15 @@ class NeighbourhoodLimits:
     max_depth: int = 4
     max_sequence: int = 6
     max_tokens: int = 45
+
+    def __post_init__(self) -> None:
+        # The smallest program, `DEF run m( move m)`, has depth 1, one statement, 5 tokens:
+        # tighter limits admit no program at all, and sampling one would never end.
+        for name, least in (("max_depth", 1), ("max_sequence", 1), ("max_tokens", 5)):
+            if getattr(self, name) < least:
+                raise KarelValueError(
+                    f"{name} must be >= {least} (no program fits), got {getattr(self, name)}"
+                )
 
 
 @dataclass(frozen=True, slots=True)

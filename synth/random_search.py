@@ -24,7 +24,7 @@ class RandomSearch(Strategy):
             "program sampler: lelis (depth 4 / sequence 6) or dataset (HPRL's, hprl vocabulary)",
             choices=("lelis", "dataset"),
         )
-        batch: int = option(100, "programs drawn per step (between checkpoints)")
+        batch: int = option(100, "programs drawn per step (between checkpoints)", minimum=1)
 
     def start(self) -> None:
         if self.config.sampler == "lelis":

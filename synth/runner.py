@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from karel_lang.config import validate_config
 from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_json, atomic_write_text
 from karel_lang.interrupts import deferred_interrupts
@@ -107,7 +108,10 @@ def run_search(
             simulate an interruption.
     """
     strategy_type = get_strategy(spec.method)
-    config = strategy_type.Config(**spec.config)
+    try:
+        config = validate_config(strategy_type.Config(**spec.config))
+    except TypeError as error:  # a stored or hand-written config with unknown fields
+        raise KarelError(f"{spec.method}: bad config {spec.config}: {error}") from None
     # The stored config is the full one, defaults included, so a result says how it was made.
     spec = dataclasses.replace(spec, config=dataclasses.asdict(config))
     rng = np.random.default_rng(spec.seed)

@@ -24,8 +24,10 @@ class ModelConfig:
     """The architecture of a `ProgramVAE`; stored in every checkpoint and checked on load."""
 
     vocab: str = option("hprl", "token vocabulary (hprl: 35 classes, leaps: 51)")
-    latent: int = option(64, "size of the program embedding z (the paper's ablation: 16..256)")
-    hidden: int = option(256, "GRU units of the encoder and of the decoder")
+    latent: int = option(
+        64, "size of the program embedding z (the paper's ablation: 16..256)", minimum=1
+    )
+    hidden: int = option(256, "GRU units of the encoder and of the decoder", minimum=1)
     compressed: int = option(
         64,
         "width of the compression layer between the encoder GRU and mu / log sigma (SPEC: 64; "
@@ -41,7 +43,7 @@ class ModelConfig:
         "longest program the decoder emits, in tokens, DEF included (so at most max_len - 1 "
         "decoding steps; the dataset keeps programs of fewer than 40 tokens)",
     )
-    latent_std: float = option(0.1, "standard deviation of eps in z = mu + sigma * eps")
+    latent_std: float = option(0.1, "standard deviation of eps in z = mu + sigma * eps", minimum=0)
     height: int = option(8, "rows of the executor's state input")
     width: int = option(8, "columns of the executor's state input")
     channels: int = option(HPRL_CHANNELS, "channels of the executor's one-hot state input")
@@ -82,15 +84,15 @@ class ModelConfig:
 class TrainConfig:
     """How `karel train-vae` trains (the model's shape is `ModelConfig`)."""
 
-    epochs: int = option(30, "passes over the training split (HPRL: 30)")
-    batch_size: int = option(256, "programs per step (HPRL: 256)")
-    lr: float = option(1e-3, "Adam learning rate (HPRL: 1e-3)")
-    beta: float = option(0.1, "weight of the KL term (HPRL: 0.1)")
+    epochs: int = option(30, "passes over the training split (HPRL: 30)", minimum=1)
+    batch_size: int = option(256, "programs per step (HPRL: 256)", minimum=1)
+    lr: float = option(1e-3, "Adam learning rate (HPRL: 1e-3)", above=0)
+    beta: float = option(0.1, "weight of the KL term (HPRL: 0.1)", minimum=0)
     executor_weight: float = option(
         1.0, "lambda: weight of the executor's cross-entropy (HPRL: 1; 0 skips the executor)"
     )
-    lr_step: int = option(10, "StepLR period in epochs (HPRL: 10)")
-    lr_gamma: float = option(0.95, "StepLR factor (HPRL: 0.95)")
+    lr_step: int = option(10, "StepLR period in epochs (HPRL: 10)", minimum=1)
+    lr_gamma: float = option(0.95, "StepLR factor (HPRL: 0.95)", above=0, maximum=1)
     seed: int = option(0, "seed of the initial weights, the batch order and eps")
     threads: int = option(
         1,
@@ -98,11 +100,15 @@ class TrainConfig:
         "this shared 2-core machine were 5x slower than 1)",
     )
     device: str = option("cpu", "torch device to train on, e.g. cpu or cuda")
-    train_programs: int | None = option(None, "train on the first N training programs only")
-    validation_programs: int | None = option(
-        None, "measure on the first N validation programs only"
+    train_programs: int | None = option(
+        None, "train on the first N training programs only", minimum=1
     )
-    eval_batch: int = option(1024, "programs per batch when measuring the validation split")
+    validation_programs: int | None = option(
+        None, "measure on the first N validation programs only", minimum=1
+    )
+    eval_batch: int = option(
+        1024, "programs per batch when measuring the validation split", minimum=1
+    )
     checkpoint_minutes: float = option(
         10.0, "also rewrite last.pt within an epoch after this many minutes"
     )

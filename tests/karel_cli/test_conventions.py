@@ -65,3 +65,39 @@ def test_fmt_check_and_write_over_many_files(tmp_path: Path, capsys) -> None:
     assert main(["fmt", "--write", str(bad)]) == EXIT_BAD_INPUT
     assert bad.read_text() == BAD
     assert main(["fmt", "--check", "--write", str(tidy)]) == EXIT_BAD_INPUT
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--max-tokens", "4"], "--max-tokens: must be >= 5, got 4"),
+        (["--budget", "0"], "--budget: must be >= 1, got 0"),
+        (["--budget", "-5"], "--budget: must be >= 1, got -5"),
+        (["--k", "0"], "--k: must be >= 1, got 0"),
+        (["--method", "shc", "--start-k", "0", "--end-k", "-4"], "--start-k: must be >= 1"),
+        (["--method", "cem", "--sigma", "-1"], "--sigma: must be > 0, got -1"),
+        (["--method", "cem", "--elite-fraction", "1.5"], "must be > 0 and <= 1, got 1.5"),
+        (["--method", "best-sampled", "--samples", "0"], "--samples: must be >= 1, got 0"),
+        (["--seeds", "1-2", "--workers", "0"], "--workers: must be >= 1, got 0"),
+    ],
+)
+def test_numeric_options_out_of_range_are_usage_errors(flags, message, capsys) -> None:
+    with pytest.raises(SystemExit) as stop:
+        main(["search", "--task", "Maze", *flags])
+    assert stop.value.code == EXIT_BAD_INPUT
+    assert message in capsys.readouterr().err
+
+
+def test_ranges_show_in_help_and_hold_outside_the_cli(capsys) -> None:
+    from karel_lang.config import validate_config
+    from karel_lang.errors import KarelValueError
+    from synth.hill_climbing import HillClimbing
+    from synth.neighbourhood import NeighbourhoodLimits
+
+    with pytest.raises(SystemExit):
+        main(["search", "--help"])
+    assert "(default: 250; >= 1)" in capsys.readouterr().out
+    with pytest.raises(KarelValueError, match="k must be >= 1, got 0"):
+        validate_config(HillClimbing.Config(k=0))
+    with pytest.raises(KarelValueError, match="max_tokens must be >= 5"):
+        NeighbourhoodLimits(4, 6, 4)
