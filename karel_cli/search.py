@@ -151,8 +151,10 @@ def _resume_jobs(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[d
         )
         raise KarelError(f"--resume {args.resume}: no {CHECKPOINT_FILE} to resume{finished}")
     stored = _read_json(checkpoint, "checkpoint")
-    if not isinstance(stored.get("spec"), dict):
-        raise KarelError(f"{checkpoint}: not a checkpoint (it has no run spec)")
+    try:
+        RunSpec.from_json(stored["spec"])
+    except (KeyError, KarelError) as error:
+        raise KarelError(f"{checkpoint}: damaged ({error}); start again with --force") from None
     job = {"spec": stored["spec"], "out_dir": args.resume, "resume": True,
            "progress": not args.no_progress, "gif": args.gif}  # fmt: skip
     return [job], [], "single"

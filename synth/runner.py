@@ -63,14 +63,21 @@ class RunSpec:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> RunSpec:
-        cem = data.get("cem")  # absent in runs written before the task table held CEM rows
-        problem = SearchProblem(
-            data["task"],
-            data["suite"],
-            float(data["max_return"]),
-            None if cem is None else CEMSettings(*cem),
-        )
-        return cls(data["method"], problem, int(data["budget"]), int(data["seed"]), data["config"])
+        """The spec stored by `to_json`; a KarelError says what is missing or malformed."""
+        try:
+            cem = data.get("cem")  # absent in runs written before the table held CEM rows
+            problem = SearchProblem(
+                str(data["task"]),
+                str(data["suite"]),
+                float(data["max_return"]),
+                None if cem is None else CEMSettings(*cem),
+            )
+            config = data["config"]
+            if not isinstance(config, dict):
+                raise TypeError(f"config is {type(config).__name__}, not an object")
+            return cls(str(data["method"]), problem, int(data["budget"]), int(data["seed"]), config)
+        except (KeyError, TypeError, ValueError, AttributeError) as error:
+            raise KarelError(f"not a valid run spec ({type(error).__name__}: {error})") from None
 
 
 def _load_checkpoint(out_dir: Path) -> dict[str, Any]:
@@ -81,8 +88,15 @@ def _load_checkpoint(out_dir: Path) -> dict[str, Any]:
         raise KarelError(
             f"{path} does not exist: nothing to resume (finished runs keep only {RESULT_FILE})"
         ) from None
-    except json.JSONDecodeError as error:
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise KarelError(f"{path} is not a valid checkpoint: {error}") from None
+
+
+def _corrupt(directory: Path, error: Exception) -> KarelError:
+    return KarelError(
+        f"{directory / CHECKPOINT_FILE} is damaged ({type(error).__name__}: {error}); "
+        "start the run again with --force"
+    )
 
 
 def run_search(
@@ -124,16 +138,22 @@ def run_search(
         if directory is None:
             raise KarelError("resume needs the run directory")
         checkpoint = _load_checkpoint(directory)
-        stored = RunSpec.from_json(checkpoint["spec"])
+        try:
+            stored = RunSpec.from_json(checkpoint["spec"])
+        except (KeyError, TypeError, KarelError) as error:
+            raise _corrupt(directory, error) from None
         if stored != spec:
             raise KarelError(
                 f"{directory / CHECKPOINT_FILE} belongs to another run ({stored.to_json()}); "
                 "resume with the same method, task, budget, seed and config, or use another --out"
             )
-        rng.bit_generator.state = checkpoint["rng"]
-        evaluator.restore(EvaluatorState.from_json(checkpoint["evaluator"]))
-        strategy.load_state_dict(checkpoint["strategy"])
-        elapsed_before = float(checkpoint["wall_time"])
+        try:
+            rng.bit_generator.state = checkpoint["rng"]
+            evaluator.restore(EvaluatorState.from_json(checkpoint["evaluator"]))
+            strategy.load_state_dict(checkpoint["strategy"])
+            elapsed_before = float(checkpoint["wall_time"])
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as error:
+            raise _corrupt(directory, error) from None
         started = True
 
     def save_checkpoint(wall_time: float) -> None:

@@ -137,3 +137,28 @@ def test_a_second_signal_stops_at_once() -> None:
         os.kill(os.getpid(), signal.SIGTERM)
         time.sleep(1)  # not reached: the second signal raises
         pytest.fail("the second signal did not raise")
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda cp: b"\x00\xff\x13garbage",
+        lambda cp: json.dumps([1, 2, 3]).encode(),
+        lambda cp: json.dumps({**cp, "rng": 5}).encode(),
+        lambda cp: json.dumps({**cp, "evaluator": {"evaluations": "many"}}).encode(),
+        lambda cp: json.dumps({**cp, "spec": {"method": "hc"}}).encode(),
+        lambda cp: json.dumps({**cp, "wall_time": None}).encode(),
+    ],
+)
+def test_a_damaged_checkpoint_is_a_one_line_error(tmp_path, capsys, damage) -> None:
+    from rl.evaluate import Evaluator
+
+    out = tmp_path / "run"
+    spec = RunSpec("hc", SearchProblem("DoorKey", "lelis"), 1500, 4, {"k": 30})
+    run_search(spec, Evaluator("DoorKey", "lelis"), out_dir=out, progress=False,
+               stop_after_steps=2)  # fmt: skip
+    path = out / CHECKPOINT_FILE
+    path.write_bytes(damage(json.loads(path.read_text())))
+    assert main(["search", "--resume", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("karel search: error: ") and len(err.strip().splitlines()) == 1
