@@ -33,7 +33,7 @@ def _cmd_dataset_stats(args: argparse.Namespace) -> int:
         stats = dataset_stats(dataset)
     sys.stdout.write(format_stats(stats))
     if args.json:
-        atomic_write_json(args.json, stats.to_json())
+        atomic_write_json(args.json, stats.to_json(), parents=False)
     return 0
 
 

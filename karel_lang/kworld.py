@@ -416,10 +416,12 @@ def load_kworld(path: str | os.PathLike[str]) -> World:
     return parse_kworld(text, filename=name)
 
 
-def save_kworld(world: World, path: str | os.PathLike[str], *, framed: bool = True) -> None:
+def save_kworld(
+    world: World, path: str | os.PathLike[str], *, framed: bool = True, parents: bool = False
+) -> None:
     """Write `world` to `path` atomically: a temporary file in the same folder, then a rename.
 
     A reader never sees a half-written file, and a failed write leaves any old file intact.
     Rows are framed by default so that editing the file cannot silently change the world.
     """
-    atomic_write_text(path, format_kworld(world, framed=framed))
+    atomic_write_text(path, format_kworld(world, framed=framed), parents=parents)

@@ -15,13 +15,15 @@ is drawn. Cell (row, col) spans x in [col*cell, (col+1)*cell], y in [row*cell, (
 from __future__ import annotations
 
 import functools
+import io
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from PIL import Image, ImageDraw, ImageFont
 
 from karel_lang.errors import KarelValueError
+from karel_lang.fileio import atomic_write_bytes
 from karel_lang.kworld import FRAME_CHAR, format_kworld
 from karel_lang.world import Direction, World
 
@@ -133,6 +135,14 @@ def _triangle(direction: int, x0: int, y0: int, cell: int) -> list[tuple[float, 
     return points
 
 
+def _save(path: str | os.PathLike[str], write: Callable[[io.BytesIO], None]) -> None:
+    """Encode an image in memory, then write it atomically to `path` (whose folder must exist),
+    so a failed write leaves no half image and names the file in a KarelError."""
+    buffer = io.BytesIO()
+    write(buffer)
+    atomic_write_bytes(path, buffer.getvalue(), parents=False)
+
+
 def render_png(
     world: World,
     path: str | os.PathLike[str] | None = None,
@@ -196,7 +206,7 @@ def render_png(
             font=font,
         )
     if path is not None:
-        image.save(os.fspath(path), format="PNG")
+        _save(path, lambda out: image.save(out, format="PNG"))
     return image
 
 
@@ -245,13 +255,16 @@ def render_gif(
     if not (isinstance(fps, int | float) and fps > 0):
         raise KarelValueError(f"fps must be a positive number of frames per second, got {fps!r}")
     frames = render_frames(worlds, cell=cell, captions=captions)
-    frames[0].save(
-        os.fspath(path),
-        format="GIF",
-        save_all=True,
-        append_images=frames[1:],
-        duration=max(1, round(1000 / fps)),
-        loop=loop,
+    _save(
+        path,
+        lambda out: frames[0].save(
+            out,
+            format="GIF",
+            save_all=True,
+            append_images=frames[1:],
+            duration=max(1, round(1000 / fps)),
+            loop=loop,
+        ),
     )
     return frames
 

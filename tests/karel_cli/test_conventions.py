@@ -101,3 +101,33 @@ def test_ranges_show_in_help_and_hold_outside_the_cli(capsys) -> None:
         validate_config(HillClimbing.Config(k=0))
     with pytest.raises(KarelValueError, match="max_tokens must be >= 5"):
         NeighbourhoodLimits(4, 6, 4)
+
+
+def test_output_paths_that_cannot_be_written_are_one_line_errors(tmp_path: Path, capsys) -> None:
+    program = tmp_path / "p.karel"
+    program.write_text("DEF run m( move m)\n")
+    world = tmp_path / "w.kworld"
+    assert main(["world", "random", "-o", str(world)]) == EXIT_OK
+    missing = tmp_path / "no" / "such" / "folder"
+    cases = [
+        (["world", "random", "-o", str(missing / "x.kworld")], "does not exist"),
+        (["world", "random", "-o", str(tmp_path)], "is a folder"),
+        (["world", "random", "-o", "/dev/full"], "No space left on device"),
+        (["run", str(program), "--world", str(world), "--png", str(missing / "a.png")],
+         "does not exist"),
+        (["run", str(program), "--world", str(world), "--gif", str(tmp_path)], "is a folder"),
+        (["show", "--task", "Maze", "--png", str(missing / "a.png")], "does not exist"),
+        (["world", "show", str(world), "--png", "/dev/full"], "No space left on device"),
+    ]  # fmt: skip
+    capsys.readouterr()
+    for argv, message in cases:
+        assert main(argv) == EXIT_BAD_INPUT, argv
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, (argv, err)
+    assert not (tmp_path / "no").exists()  # nothing created on the way
+    assert Path("/dev/full").exists() and not Path("/dev/full").is_file()
+
+
+def test_writing_to_a_device_writes_through_it(capfd) -> None:
+    assert main(["world", "random", "-o", "/dev/stdout"]) == EXIT_OK
+    assert "*" in capfd.readouterr().out
