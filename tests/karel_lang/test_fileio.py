@@ -31,7 +31,7 @@ def test_a_link_stays_a_link_and_its_file_gets_the_text(tmp_path) -> None:
 
 def test_folders_are_made_only_when_asked(tmp_path) -> None:
     nested = tmp_path / "a" / "b" / "c.txt"
-    with pytest.raises(KarelError, match="folder .* does not exist"):
+    with pytest.raises(KarelError, match=r"folder .* does not exist"):
         atomic_write_text(nested, "x", parents=False)
     assert not (tmp_path / "a").exists()
     atomic_write_text(nested, "x")
