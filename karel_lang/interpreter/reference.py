@@ -33,6 +33,8 @@ The rules, in the order they apply to one call:
 
 from __future__ import annotations
 
+import functools
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -55,6 +57,7 @@ from karel_lang.errors import KarelValueError
 from karel_lang.interpreter.batch import WorldBatch
 from karel_lang.interpreter.hooks import NO_TASK, TaskHook
 from karel_lang.interpreter.results import RunResult, Termination, Trace
+from karel_lang.metrics import depth
 from karel_lang.semantics import BlockedMove, InvalidMarker, Semantics
 from karel_lang.visitor import Visitor
 from karel_lang.world import DIRECTION_DELTAS, World
@@ -229,6 +232,30 @@ class _Episode:
         )
 
 
+def _with_recursion_room(run: Callable[..., RunResult]) -> Callable[..., RunResult]:
+    """Give `run` the Python stack its program needs: each nesting level of the program is a
+    few nested calls of this interpreter (it reads like the SPEC, recursively), so a program
+    nested deeper than a few hundred levels would pass Python's default recursion limit. Since
+    Python 3.11, Python-to-Python calls do not grow the C stack, so a higher limit is safe."""
+
+    @functools.wraps(run)
+    def wrapper(program: Program | ComposedProgram, *args: Any, **kwargs: Any) -> RunResult:
+        levels = depth(program) if isinstance(program, Program | ComposedProgram) else 0
+        needed = _CALLS_PER_LEVEL * levels + sys.getrecursionlimit()
+        previous = sys.getrecursionlimit()
+        if needed > previous:
+            sys.setrecursionlimit(needed)
+        try:
+            return run(program, *args, **kwargs)
+        finally:
+            sys.setrecursionlimit(previous)
+
+    return wrapper
+
+
+_CALLS_PER_LEVEL = 4  # a statement's runner, its body loop, the child's runner, with margin
+
+
 Runner = Callable[[_Episode], None]
 CondSpec = tuple[PerceptionKind, bool]
 
@@ -310,6 +337,7 @@ class _Builder(Visitor[Any]):
         raise KarelValueError(f"cannot run a {type(node).__name__} node on its own")
 
 
+@_with_recursion_room
 def run(
     program: Program | ComposedProgram,
     world: World,

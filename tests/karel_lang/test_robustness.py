@@ -283,3 +283,23 @@ def test_errors_are_karel_errors() -> None:
     for bad in (None, 3, ["DEF"]):
         with pytest.raises(KarelError):
             parse(bad)  # type: ignore[arg-type]
+
+
+def test_the_reference_interpreter_runs_programs_nested_thousands_deep() -> None:
+    import sys
+
+    import numpy as np
+
+    from karel_lang.interpreter import reference, run
+    from karel_lang.semantics import Semantics
+    from karel_lang.world import random_world
+
+    depth = 3000
+    text = "DEF run m( " + "REPEAT R=1 r( " * depth + "turnLeft " + "r) " * depth + "m)"
+    program = parse(text)
+    world = random_world(np.random.default_rng(0), 8, 8)
+    limit = sys.getrecursionlimit()
+    slow = reference.run(program, world, Semantics.preset("lelis"))
+    assert sys.getrecursionlimit() == limit  # restored
+    fast = run(program, world, Semantics.preset("lelis"))
+    assert (slow.world, slow.actions, slow.reason) == (fast.world, fast.actions, fast.reason)
