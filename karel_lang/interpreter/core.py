@@ -539,6 +539,24 @@ class _LoopMemory:
 
 
 _INITIAL_CAPACITY = 512
+# The most memory a run's scratch may grow to. The WHILE repeat detector keeps one marker
+# snapshot (2 bytes a cell) per state it checks, up to max_calls states, and a trace 4 bytes a
+# cell per step: tasks' worlds (at most 14x22) need a few MB, a 2000x2000 world with 10,000
+# calls would need 80 GB.
+SCRATCH_MEMORY_LIMIT = 2 * 1024**3
+
+
+def _check_loop_memory(cells: int, max_calls: int) -> None:
+    needed = 2 * cells * max_calls
+    if needed > SCRATCH_MEMORY_LIMIT:
+        raise KarelValueError(
+            f"the WHILE repeat detector could need {needed / 1024**3:.1f} GiB on a world of "
+            f"{cells:,} cells with {max_calls:,} calls (limit {SCRATCH_MEMORY_LIMIT / 1024**3:g} "
+            "GiB): use a smaller world or budget, or turn the detector off "
+            "(--no-loop-detector, Semantics.replace(loop_detector=False))"
+        )
+
+
 # Scratch shared by `run_batch` calls (the kernel holds the GIL, so calls never overlap):
 # REPEAT counters (one per instruction) and the loop memory per grid size.
 _COUNTERS = [np.zeros(1024, np.int64)]
@@ -680,6 +698,8 @@ def run_batch(
     params = _EMPTY_PARAMS if params is None else _task_array(params, 1, "params")
     hook_config = _hook_config(hook)
     detect = semantics.loop_detector and compiled.n_while > 0
+    if detect:
+        _check_loop_memory(height * width, semantics.max_calls)
     capacity = min(semantics.max_calls, _INITIAL_CAPACITY)
     if trace:
         # Exact when the action limit bounds the run; otherwise a guess, refined below.
@@ -699,6 +719,12 @@ def run_batch(
     status = np.empty(2, np.int64)
     while True:
         memory = _loop_memory(height * width, capacity) if detect else _NO_LOOP_MEMORY
+        if trace and 4 * steps * height * width > SCRATCH_MEMORY_LIMIT:
+            raise KarelValueError(
+                f"a trace of {steps:,} steps on {n_worlds} world(s) of {height}x{width} cells "
+                f"would need {4 * steps * height * width / 1024**3:.1f} GiB: trace a smaller "
+                "world or fewer actions (--max-actions)"
+            )
         buffers = _trace_buffers(n_worlds, steps, height, width) if trace else _NO_TRACE
         _call_kernel(
             compiled.code,

@@ -303,3 +303,23 @@ def test_the_reference_interpreter_runs_programs_nested_thousands_deep() -> None
     assert sys.getrecursionlimit() == limit  # restored
     fast = run(program, world, Semantics.preset("lelis"))
     assert (slow.world, slow.actions, slow.reason) == (fast.world, fast.actions, fast.reason)
+
+
+def test_huge_worlds_are_refused_before_the_loop_detector_allocates() -> None:
+    import numpy as np
+
+    from karel_lang.errors import KarelValueError
+    from karel_lang.interpreter import run
+    from karel_lang.semantics import Semantics
+    from karel_lang.world import World
+
+    world = World(np.zeros((2000, 2000), bool), np.zeros((2000, 2000), np.int16), 1, 1, 1)
+    program = parse("DEF run m( WHILE c( frontIsClear c) w( move w) m)")
+    semantics = Semantics.preset("lelis")
+    with pytest.raises(KarelValueError, match="repeat detector could need 74.5 GiB"):
+        run(program, world, semantics)
+    with pytest.raises(KarelValueError, match="a trace of .* would need"):
+        run(program, world, semantics.replace(loop_detector=False, max_calls=20), trace=True)
+    # Without the detector the same world runs, in memory proportional to the world.
+    result = run(program, world, semantics.replace(loop_detector=False))
+    assert result.actions == 1998
