@@ -182,8 +182,7 @@ class KarelEnv(gym.Env[np.ndarray, np.int64]):
         s = self._state
         assert s is not None  # reset() ran: guaranteed by the callers
         if self.observation_kind == "perceptions":
-            return np.array(
-                [perceive(k, s.walls, s.markers, s.row, s.col, s.direction) for k in range(len(PerceptionKind))],
-                dtype=np.int8,
-            )
+            kinds = range(len(PerceptionKind))
+            values = [perceive(k, s.walls, s.markers, s.row, s.col, s.direction) for k in kinds]
+            return np.array(values, dtype=np.int8)
         return s.world().to_lelis(self._channels).astype(np.float32)
