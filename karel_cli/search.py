@@ -180,7 +180,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--budget", type=int, default=1_000_000,
-        help="program evaluations allowed (default 1000000, the HC paper's)",
+        help="program evaluations allowed (default 1000000, the HC paper's); for hprl-ppo and "
+        "hprl-sac: macro steps (decoded and executed sub-programs)",
     )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument(

@@ -14,6 +14,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -157,6 +158,10 @@ class Strategy(abc.ABC):
         self.problem = problem
         self.evaluate = evaluator
         self.rng = rng
+        self.workdir: Path | None = None
+        """The run directory (set by the runner before `start`/`load_state_dict`; None when
+        nothing is written). Strategies with large binary state (a neural network, a replay
+        buffer) keep it in files here and name them in `state_dict()`."""
 
     @abc.abstractmethod
     def start(self) -> None:
@@ -172,3 +177,11 @@ class Strategy(abc.ABC):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:  # noqa: B027 - optional hook
         """Restore what `state_dict` returned."""
+
+    def progress(self) -> dict[str, str]:
+        """Extra fields for the progress bar (e.g. an RL strategy's mean episode return)."""
+        return {}
+
+    def report(self) -> dict[str, Any]:
+        """Extra JSON for the run's result.json (e.g. an RL strategy's learning curve)."""
+        return {}

@@ -104,8 +104,10 @@ class BudgetedEvaluator:
     def finished(self) -> bool:
         return self.state.evaluations >= self.budget or self.state.best_return >= self.max_return
 
-    def __call__(self, program: AnyProgram) -> float:
-        """The return of `program`; counts one evaluation. Raises SearchFinished when done."""
+    def __call__(self, program: AnyProgram, *, cost: int = 1) -> float:
+        """The return of `program`; counts `cost` evaluations (default one; an RL strategy,
+        whose budget is macro steps, scores its policy's program at cost 0). Raises
+        SearchFinished when done."""
         if self.finished:
             raise SearchFinished
         value = self._cache.get(program)
@@ -116,7 +118,7 @@ class BudgetedEvaluator:
         else:
             self.cache_hits += 1
         state = self.state
-        state.evaluations += 1
+        state.evaluations += cost
         if value > state.best_return:
             state.best_return = value
             state.best_program = to_line(program)
@@ -125,6 +127,15 @@ class BudgetedEvaluator:
         if self.finished:
             raise SearchFinished
         return value
+
+    def spend(self, units: int) -> None:
+        """Count `units` of budget spent outside program evaluations (an RL strategy's macro
+        steps). Raises SearchFinished when that spends the budget."""
+        if units < 0:
+            raise ValueError(f"cannot spend a negative budget ({units})")
+        self.state.evaluations += int(units)
+        if self.finished:
+            raise SearchFinished
 
     def evaluate_all(self, programs: Iterable[AnyProgram]) -> list[float]:
         """Returns of several programs in order (stops with SearchFinished like `__call__`)."""

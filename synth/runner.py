@@ -109,6 +109,9 @@ def run_search(
     evaluator = BudgetedEvaluator(score, spec.budget, max_return=spec.problem.max_return)
     strategy = strategy_type(config, spec.problem, evaluator, rng)
     directory = Path(out_dir) if out_dir is not None else None
+    if directory is not None:
+        directory.mkdir(parents=True, exist_ok=True)
+    strategy.workdir = directory
     elapsed_before = 0.0
     started = False
     if resume:
@@ -165,7 +168,9 @@ def run_search(
             if progress:
                 bar.update(evaluator.evaluations - shown)
                 shown = evaluator.evaluations
-                bar.set_postfix(best=f"{evaluator.best_return:.4f}", refresh=False)
+                bar.set_postfix(
+                    best=f"{evaluator.best_return:.4f}", **strategy.progress(), refresh=False
+                )
             now = time.perf_counter()
             if stop_after_steps is not None and steps >= stop_after_steps:
                 save_checkpoint(elapsed_before + now - start_time)
@@ -194,7 +199,13 @@ def run_search(
         config=spec.config,
     )
     if directory is not None and not interrupted:
-        atomic_write_json(directory / RESULT_FILE, {**result.to_json(), "spec": spec.to_json()})
+        extra = strategy.report()
+        payload = {
+            **result.to_json(),
+            "spec": spec.to_json(),
+            **({"report": extra} if extra else {}),
+        }
+        atomic_write_json(directory / RESULT_FILE, payload)
         if result.best_program is not None:
             atomic_write_text(directory / BEST_FILE, to_indented(result.best_program))
         (directory / CHECKPOINT_FILE).unlink(missing_ok=True)

@@ -57,9 +57,11 @@ from rl.hprl.config import INVALID_REWARD, MetaEnvConfig
 from rl.hprl.decoders import SubProgramDecoder
 from rl.tasks import Task
 
-__all__ = ["MacroStep", "MetaBatch", "MetaEnv", "MetaVecEnv", "composed_program"]
+__all__ = ["SQUASHED_BOUND", "MacroStep", "MetaBatch", "MetaEnv", "MetaVecEnv", "composed_program"]
 
 _CONFIG_SEED_HIGH = 2**31 - 1
+SQUASHED_BOUND = 10.0
+"""The action bound of the squashing (PPO) form: tanh(10) = 1 - 4e-9."""
 _AGENT_EAST = 1
 _WALL = 4
 _FIRST_COUNT = 5
@@ -227,12 +229,17 @@ class MetaBatch:
     # -- stepping ---------------------------------------------------------------------------
 
     def latents(self, actions: np.ndarray) -> np.ndarray:
-        """The decoder's input for `actions` (tanh of them when squashing)."""
+        """The decoder's input for one action per environment (tanh of it when squashing)."""
         values = np.asarray(actions, dtype=np.float64)
         if values.shape != (self.n_envs, self.decoder.latent):
             raise KarelValueError(
                 f"actions must be ({self.n_envs}, {self.decoder.latent}), got {values.shape}"
             )
+        return self.latents_of(values)
+
+    def latents_of(self, actions: np.ndarray) -> np.ndarray:
+        """The decoder's input for any (N, latent) actions (tanh when squashing, else clipped)."""
+        values = np.asarray(actions, dtype=np.float64)
         return np.tanh(values) if self.config.squash else np.clip(values, -1.0, 1.0)
 
     def step(self, actions: np.ndarray) -> MacroStep:
@@ -317,8 +324,10 @@ def _spaces(batch: MetaBatch) -> tuple[spaces.Box, spaces.Box]:
     observation = spaces.Box(0, 1, batch.observation_shape, dtype=np.uint8)
     latent = batch.decoder.latent
     if batch.config.squash:
-        # PPO's Gaussian sample is unbounded; the environment squashes it with tanh.
-        action = spaces.Box(-np.inf, np.inf, (latent,), dtype=np.float32)
+        # PPO's Gaussian sample is unbounded and the environment squashes it with tanh; SB3
+        # needs finite bounds and clips the env's copy to them (the rollout keeps the raw
+        # sample), so they are set where tanh is 1 to within 1e-8.
+        action = spaces.Box(-SQUASHED_BOUND, SQUASHED_BOUND, (latent,), dtype=np.float32)
     else:
         action = spaces.Box(-1.0, 1.0, (latent,), dtype=np.float32)
     return observation, action

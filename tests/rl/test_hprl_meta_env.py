@@ -178,8 +178,9 @@ def test_state_observation_is_the_world_and_open_loop_marks_the_step():
         assert image[4, 0].all() and image[4, -1].all() and image[4, 1:-1, 1:-1].sum() == 0
 
 
-def test_check_env_passes_on_the_single_env():
-    env = MetaEnv("StairClimber", StubDecoder([None, TURN, CLIMB]), MetaEnvConfig(squash=False))
+@pytest.mark.parametrize("squash", [False, True])
+def test_check_env_passes_on_the_single_env(squash):
+    env = MetaEnv("StairClimber", StubDecoder([None, TURN, CLIMB]), MetaEnvConfig(squash=squash))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # SB3's advice about image sizes and action ranges
         check_env(env, warn=False)

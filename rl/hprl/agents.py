@@ -1,0 +1,181 @@
+"""The meta-policy's network, hyper-parameter presets, and the SB3 agents built from them.
+
+Network (HPRL's `prl_gym` policy): Conv(C->32, kernel 4, stride 1)+ReLU, Conv(32->32, kernel 2)
++ReLU, Linear(->64)+ReLU as SB3 features shared by actor and critic, a linear action mean and
+critic on top, and a state-independent learned log-std initialised to 0 (SB3's default). HPRL's
+GRU(64) has no SB3 counterpart: the `open-loop` observation already holds the step, so plain
+PPO is used there, and sb3-contrib's RecurrentPPO (LSTM 64) for the `state` observation.
+
+Presets, each with its source:
+
+- `hprl-code`: the authors' run scripts (SPEC §7): Adam lr 1e-5, eps 1e-5; 16 envs x 800
+  steps; 3 epochs of 16 minibatches of 800 (SB3 draws its minibatches at random, not one env's
+  800 steps each); clip 0.2 with a clipped value loss; value coef 0.5; grad norm 0.5; gamma
+  0.99; GAE lambda 0.95; normalised advantages; entropy 0.05 (0.1 on OneStroke). SAC (the code's
+  defaults; no script exists): initial temperature 0.1, critic target every 20 steps, 10^4
+  seed steps, lr 1e-4, batch 512.
+- `hprl-paper`: the appendix tables: PPO lr 5e-5 and entropy 0.1, the rest as above; SAC
+  temperature 0.0002, target every 200 steps, 2x10^4 seed steps, lr 1e-5, batch 1024.
+- `default`: this project's choice for a 2-core budget of at most 2.5M macro steps: lr 3e-4,
+  16 envs x 64 steps, 4 epochs of 4 minibatches (256), entropy 0.01, the rest as `hprl-code`;
+  SAC as `hprl-code` with 10^3 seed steps. Not yet tuned against the published returns.
+
+SB3's SAC updates actor and critic at every gradient step; the code's "actor every 10 steps"
+has no SB3 setting and is not reproduced.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+from karel_lang.errors import KarelValueError
+
+__all__ = ["PPO_PRESETS", "SAC_PRESETS", "HprlCnn", "PPOSettings", "SACSettings", "make_ppo"]
+
+
+class HprlCnn(BaseFeaturesExtractor):
+    """Conv(C->32, k4, s1)+ReLU, Conv(32->32, k2)+ReLU, Linear(->64)+ReLU over a C×H×W grid."""
+
+    def __init__(self, observation_space: spaces.Box, features_dim: int = 64) -> None:
+        super().__init__(observation_space, features_dim)
+        channels, height, width = observation_space.shape
+        self.net = nn.Sequential(
+            nn.Conv2d(channels, 32, 4, stride=1),
+            nn.ReLU(),
+            nn.Conv2d(32, 32, 2),
+            nn.ReLU(),
+            nn.Flatten(),
+            nn.Linear(32 * (height - 4) * (width - 4), features_dim),
+            nn.ReLU(),
+        )
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        return self.net(observations.float())
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """One PPO preset (see the module docstring for the sources)."""
+
+    learning_rate: float
+    adam_eps: float = 1e-5
+    n_envs: int = 16
+    n_steps: int = 800
+    n_epochs: int = 3
+    batch_size: int = 800
+    clip_range: float = 0.2
+    clip_range_vf: float | None = 0.2
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    ent_coef: float = 0.05
+    ent_coef_one_stroke: float = 0.1
+
+    def for_task(self, task: str) -> PPOSettings:
+        """OneStroke takes its own entropy coefficient."""
+        if task == "OneStroke":
+            return replace(self, ent_coef=self.ent_coef_one_stroke)
+        return self
+
+
+@dataclass(frozen=True)
+class SACSettings:
+    """One SAC preset."""
+
+    learning_rate: float
+    n_envs: int = 16
+    initial_temperature: float = 0.1
+    target_update_interval: int = 20
+    learning_starts: int = 10_000
+    batch_size: int = 512
+    buffer_size: int = 100_000
+    gamma: float = 0.99
+
+
+PPO_PRESETS: dict[str, PPOSettings] = {
+    "hprl-code": PPOSettings(learning_rate=1e-5),
+    "hprl-paper": PPOSettings(learning_rate=5e-5, ent_coef=0.1, ent_coef_one_stroke=0.1),
+    "default": PPOSettings(
+        learning_rate=3e-4,
+        n_steps=64,
+        n_epochs=4,
+        batch_size=256,
+        ent_coef=0.01,
+        ent_coef_one_stroke=0.01,
+    ),
+}
+SAC_PRESETS: dict[str, SACSettings] = {
+    "hprl-code": SACSettings(learning_rate=1e-4),
+    "hprl-paper": SACSettings(
+        learning_rate=1e-5,
+        initial_temperature=0.0002,
+        target_update_interval=200,
+        learning_starts=20_000,
+        batch_size=1024,
+    ),
+    "default": SACSettings(learning_rate=1e-4, learning_starts=1_000),
+}
+
+
+def preset(table: dict[str, Any], name: str) -> Any:
+    try:
+        return table[name]
+    except KeyError:
+        raise KarelValueError(
+            f"unknown preset {name!r}; choose one of {', '.join(table)}"
+        ) from None
+
+
+def _policy_kwargs(adam_eps: float | None = None) -> dict[str, Any]:
+    kwargs: dict[str, Any] = {
+        "features_extractor_class": HprlCnn,
+        "features_extractor_kwargs": {"features_dim": 64},
+        "normalize_images": False,
+    }
+    if adam_eps is not None:
+        kwargs["optimizer_kwargs"] = {"eps": adam_eps}
+    return kwargs
+
+
+def make_ppo(env: Any, settings: PPOSettings, *, recurrent: bool, seed: int, **kwargs: Any):
+    """PPO (or RecurrentPPO with an LSTM of 64) over `env` with the HPRL network."""
+    policy_kwargs = {**_policy_kwargs(settings.adam_eps), "net_arch": {"pi": [], "vf": []}}
+    common = dict(
+        learning_rate=settings.learning_rate, n_steps=settings.n_steps,
+        batch_size=settings.batch_size, n_epochs=settings.n_epochs, gamma=settings.gamma,
+        gae_lambda=settings.gae_lambda, clip_range=settings.clip_range,
+        clip_range_vf=settings.clip_range_vf, normalize_advantage=True,
+        ent_coef=settings.ent_coef, vf_coef=settings.vf_coef,
+        max_grad_norm=settings.max_grad_norm, seed=seed, device="cpu", verbose=0,
+    )  # fmt: skip
+    if recurrent:
+        from sb3_contrib import RecurrentPPO
+
+        policy_kwargs.update(lstm_hidden_size=64, n_lstm_layers=1, shared_lstm=True,
+                             enable_critic_lstm=False)  # fmt: skip
+        return RecurrentPPO("CnnLstmPolicy", env, policy_kwargs=policy_kwargs, **common, **kwargs)
+    from stable_baselines3 import PPO
+
+    return PPO("CnnPolicy", env, policy_kwargs=policy_kwargs, **common, **kwargs)
+
+
+def make_sac(env: Any, settings: SACSettings, *, seed: int, **kwargs: Any):
+    """SAC (squashed Gaussian actor) over `env` with the HPRL network as features."""
+    from stable_baselines3 import SAC
+
+    return SAC(
+        "CnnPolicy", env, learning_rate=settings.learning_rate,
+        buffer_size=settings.buffer_size, learning_starts=settings.learning_starts,
+        batch_size=settings.batch_size, gamma=settings.gamma,
+        ent_coef=f"auto_{settings.initial_temperature}",
+        target_update_interval=settings.target_update_interval,
+        policy_kwargs={**_policy_kwargs(), "net_arch": [64, 64]}, seed=seed, device="cpu",
+        verbose=0, **kwargs,
+    )  # fmt: skip

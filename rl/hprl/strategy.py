@@ -1,0 +1,262 @@
+"""`hprl-ppo` and `hprl-sac`: HPRL's meta-policy as synthesis strategies (`karel search`).
+
+The budget is in macro steps (one decoded and executed sub-program per environment step). Each
+strategy step trains one chunk (PPO: one rollout and its update; SAC: `sac_chunk` macro steps)
+and then scores the deterministic policy: in `open-loop` mode its mean actions at the H
+macro-step images decode into one `ComposedProgram`, scored by the shared evaluator on the
+suite's fixed evaluation configurations at no budget cost, so `best.karel` is the best such
+program seen and `karel eval best.karel` reproduces its return. The report (result.json's
+`report`) holds the learning curve: macro steps -> mean return of the last 10 training
+episodes (the authors' logged metric, stochastic policy on random configurations) and ->
+evaluation return of the deterministic policy.
+
+Checkpoints: the model, its optimisers, SB3's counters and last observations, SAC's replay
+buffer, torch's RNG and the environments' state go to `hprl-<n>.pt` in the run directory
+(the two newest are kept), named by the JSON state, so a resumed run continues the same curve.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from karel_lang.ast import ComposedProgram
+from karel_lang.config import option
+from karel_lang.errors import KarelError
+from karel_lang.printer import to_line
+from rl.hprl.agents import PPO_PRESETS, SAC_PRESETS, make_ppo, make_sac, preset
+from rl.hprl.config import MetaEnvConfig
+from rl.hprl.decoders import VaeDecoder
+from rl.hprl.meta_env import MetaBatch, MetaVecEnv
+from synth.api import Strategy
+
+__all__ = ["HprlPPO", "HprlSAC"]
+
+_COUNTERS = ("num_timesteps", "_n_updates", "_episode_num")
+
+
+class _HprlStrategy(Strategy):
+    """What both agents share: the env, evaluation, the curve, checkpoints."""
+
+    algorithm: ClassVar[str]
+
+    def _env_config(self) -> MetaEnvConfig:
+        c = self.config
+        return MetaEnvConfig(
+            horizon=c.horizon, reward=c.reward, observation=c.observation,
+            squash=self.algorithm == "ppo", max_actions=c.max_actions,
+            sample_decoding=c.sample_decoding,
+        )  # fmt: skip
+
+    def start(self) -> None:
+        self._build(int(self.rng.integers(2**31 - 1)))
+
+    def _build(self, seed: int) -> None:
+        """The environments, decoder and agent of a run seeded with `seed`."""
+        torch.set_num_threads(1)
+        self.seed = seed
+        config = self._env_config()
+        if config.observation != "open-loop":
+            raise KarelError(
+                "hprl strategies score the open-loop policy's composed program; the state "
+                "observation is available in rl.hprl.MetaVecEnv but not yet as a search method"
+            )
+        self.decoder = VaeDecoder(
+            self.config.model or None, sample=config.sample_decoding, seed=seed + 1
+        )
+        self.batch = MetaBatch(
+            self.problem.task, self._n_envs(), self.decoder, config, suite=self.problem.suite,
+            seed=seed,
+        )  # fmt: skip
+        self.env = MetaVecEnv(self.batch)
+        self.model = self._make_model(seed)
+        self.curve: list[tuple[int, float | None, float]] = []
+        self.files: deque[str] = deque()
+        self.saves = 0
+
+    def _n_envs(self) -> int:
+        raise NotImplementedError
+
+    def _make_model(self, seed: int) -> Any:
+        raise NotImplementedError
+
+    def _chunk(self) -> int:
+        raise NotImplementedError
+
+    # -- the loop --------------------------------------------------------------------------
+
+    def step(self) -> None:
+        before = self.model.num_timesteps
+        self.model.learn(self._chunk(), reset_num_timesteps=False, progress_bar=False)
+        done = self.model.num_timesteps - before
+        program = self.policy_program()
+        value = self.evaluate(program, cost=0)
+        self.curve.append((self.model.num_timesteps, self.training_return(), value))
+        self.evaluate.spend(done)
+
+    def training_return(self) -> float | None:
+        """Mean return of the last 10 training episodes (HPRL's logged metric)."""
+        episodes = list(self.model.ep_info_buffer or [])[-10:]
+        return float(np.mean([e["r"] for e in episodes])) if episodes else None
+
+    def policy_program(self) -> ComposedProgram:
+        """The deterministic open-loop policy as one composed program."""
+        images = self.batch._open_loop[: self.batch.config.horizon]
+        actions, _ = self.model.predict(images, deterministic=True)
+        latents = self.batch.latents_of(actions)
+        programs = self.decoder.decode(latents.astype(np.float32))
+        return ComposedProgram(tuple(p for p in programs if p is not None))
+
+    def progress(self) -> dict[str, str]:
+        value = self.training_return()
+        return {} if value is None else {"train": f"{value:.3f}"}
+
+    def report(self) -> dict[str, Any]:
+        final = self.policy_program()
+        return {
+            "budget_unit": "macro steps",
+            "final_program": to_line(final),
+            "curve": [
+                {"macro_steps": n, "training_return": t, "evaluation_return": e}
+                for n, t, e in self.curve
+            ],
+            "training_return": self.training_return(),
+            "note": "training_return: mean of the last 10 training episodes (the authors' "
+            "metric); evaluation_return: the deterministic policy's composed program on the "
+            "suite's evaluation configurations (best_return is the best of these)",
+        }
+
+    # -- checkpoints -----------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        if self.workdir is None:
+            return {}
+        self.saves += 1
+        name = f"hprl-{self.saves}.pt"
+        model = self.model
+        blob = {
+            "parameters": model.get_parameters(),
+            "counters": {k: getattr(model, k) for k in _COUNTERS},
+            "last_obs": model._last_obs,
+            "last_episode_starts": model._last_episode_starts,
+            "ep_info_buffer": list(model.ep_info_buffer or []),
+            "extra": self._extra_state(),
+            "torch_rng": torch.get_rng_state(),
+            "env": self.env.state_dict(),
+        }
+        path = Path(self.workdir) / name
+        torch.save(blob, path.with_suffix(".tmp"))
+        path.with_suffix(".tmp").replace(path)
+        self.files.append(name)
+        while len(self.files) > 2:
+            (Path(self.workdir) / self.files.popleft()).unlink(missing_ok=True)
+        return {"file": name, "saves": self.saves, "curve": self.curve, "seed": self.seed}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if not state:
+            return
+        if self.workdir is None:
+            raise KarelError("resuming an hprl run needs its run directory")
+        self._build(int(state["seed"]))
+        blob = torch.load(Path(self.workdir) / state["file"], weights_only=False)
+        model = self.model
+        model.set_parameters(blob["parameters"], exact_match=True)
+        for key, value in blob["counters"].items():
+            setattr(model, key, value)
+        model._last_obs = blob["last_obs"]
+        model._last_episode_starts = blob["last_episode_starts"]
+        model.ep_info_buffer = deque(blob["ep_info_buffer"], maxlen=model._stats_window_size)
+        model.ep_success_buffer = deque(maxlen=model._stats_window_size)
+        self._load_extra_state(blob["extra"])
+        torch.set_rng_state(blob["torch_rng"])
+        self.env.load_state_dict(blob["env"])
+        self.saves = int(state["saves"])
+        self.files = deque([state["file"]])
+        self.curve = [(int(n), t, float(e)) for n, t, e in state["curve"]]
+
+    def _extra_state(self) -> dict[str, Any]:
+        return {}
+
+    def _load_extra_state(self, extra: dict[str, Any]) -> None:
+        pass
+
+
+@dataclass(frozen=True)
+class _Common:
+    preset: str = option("default", "hyper-parameters: default, hprl-code or hprl-paper")
+    horizon: int = option(5, "sub-programs per episode (HPRL: 5)")
+    reward: str = option("dense", "dense or episodic (the paper's ablation)")
+    observation: str = option("open-loop", "open-loop (HPRL's code) or state (the paper's text)")
+    max_actions: int = option(-1, "sub-program action cap: -1 the task's, 0 none, n > 0 n")
+    sample_decoding: bool = option(False, "sample sub-program tokens instead of greedy decoding")
+    model: str = option("", "VAE model directory (default: the shipped hprl-64)")
+    tensorboard: str = option("", "directory for SB3's tensorboard log (empty: none)")
+
+
+class HprlPPO(_HprlStrategy):
+    """HPRL's meta-policy trained with PPO; budget in macro steps."""
+
+    name = "hprl-ppo"
+    algorithm = "ppo"
+
+    @dataclass(frozen=True)
+    class Config(_Common):
+        pass
+
+    def _settings(self):
+        return preset(PPO_PRESETS, self.config.preset).for_task(self.problem.task)
+
+    def _n_envs(self) -> int:
+        return self._settings().n_envs
+
+    def _make_model(self, seed: int) -> Any:
+        extra = {"tensorboard_log": self.config.tensorboard} if self.config.tensorboard else {}
+        return make_ppo(self.env, self._settings(), recurrent=False, seed=seed, **extra)
+
+    def _chunk(self) -> int:
+        settings = self._settings()
+        return settings.n_steps * settings.n_envs
+
+
+class HprlSAC(_HprlStrategy):
+    """HPRL's meta-policy trained with SAC; budget in macro steps."""
+
+    name = "hprl-sac"
+    algorithm = "sac"
+
+    @dataclass(frozen=True)
+    class Config(_Common):
+        sac_chunk: int = option(2048, "macro steps between evaluations of the SAC policy")
+
+    def _settings(self):
+        return preset(SAC_PRESETS, self.config.preset)
+
+    def _n_envs(self) -> int:
+        return self._settings().n_envs
+
+    def _make_model(self, seed: int) -> Any:
+        extra = {"tensorboard_log": self.config.tensorboard} if self.config.tensorboard else {}
+        return make_sac(self.env, self._settings(), seed=seed, **extra)
+
+    def _chunk(self) -> int:
+        return self.config.sac_chunk
+
+    def _extra_state(self) -> dict[str, Any]:
+        model = self.model
+        return {
+            "replay_buffer": model.replay_buffer,
+            "log_ent_coef": model.log_ent_coef.detach().clone(),
+            "action_space_rng": model.action_space.np_random.bit_generator.state,
+        }
+
+    def _load_extra_state(self, extra: dict[str, Any]) -> None:
+        model = self.model
+        model.replay_buffer = extra["replay_buffer"]
+        with torch.no_grad():
+            model.log_ent_coef.copy_(extra["log_ent_coef"])
+        model.action_space.np_random.bit_generator.state = extra["action_space_rng"]
