@@ -4,7 +4,11 @@ A run directory holds `checkpoint.json` while the search runs (rewritten atomica
 strategy steps) and `result.json` + `best.karel` when it ends. `resume` continues from the
 checkpoint; because checkpoints are taken only between steps and hold the RNG state, the
 strategy state and the evaluator state, a resumed run ends with the same result as an
-uninterrupted run with the same seed.
+uninterrupted run with the same seed. `best.karel` is rewritten with every checkpoint, so the
+best program so far survives even a hard kill.
+
+On Ctrl-C or SIGTERM the run finishes its current step, writes a checkpoint and `best.karel`,
+and raises `karel_lang.interrupts.Interrupted` (a second signal stops it at once).
 """
 
 from __future__ import annotations
@@ -20,8 +24,10 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from karel_lang.config import validate_config
 from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_json, atomic_write_text
+from karel_lang.interrupts import deferred_interrupts
 from karel_lang.printer import to_indented
 from synth.api import AnyProgram, CEMSettings, SearchProblem, SearchResult, get_strategy
 from synth.evaluator import BudgetedEvaluator, EvaluatorState, SearchFinished
@@ -57,14 +63,21 @@ class RunSpec:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> RunSpec:
-        cem = data.get("cem")  # absent in runs written before the task table held CEM rows
-        problem = SearchProblem(
-            data["task"],
-            data["suite"],
-            float(data["max_return"]),
-            None if cem is None else CEMSettings(*cem),
-        )
-        return cls(data["method"], problem, int(data["budget"]), int(data["seed"]), data["config"])
+        """The spec stored by `to_json`; a KarelError says what is missing or malformed."""
+        try:
+            cem = data.get("cem")  # absent in runs written before the table held CEM rows
+            problem = SearchProblem(
+                str(data["task"]),
+                str(data["suite"]),
+                float(data["max_return"]),
+                None if cem is None else CEMSettings(*cem),
+            )
+            config = data["config"]
+            if not isinstance(config, dict):
+                raise TypeError(f"config is {type(config).__name__}, not an object")
+            return cls(str(data["method"]), problem, int(data["budget"]), int(data["seed"]), config)
+        except (KeyError, TypeError, ValueError, AttributeError) as error:
+            raise KarelError(f"not a valid run spec ({type(error).__name__}: {error})") from None
 
 
 def _load_checkpoint(out_dir: Path) -> dict[str, Any]:
@@ -75,8 +88,15 @@ def _load_checkpoint(out_dir: Path) -> dict[str, Any]:
         raise KarelError(
             f"{path} does not exist: nothing to resume (finished runs keep only {RESULT_FILE})"
         ) from None
-    except json.JSONDecodeError as error:
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise KarelError(f"{path} is not a valid checkpoint: {error}") from None
+
+
+def _corrupt(directory: Path, error: Exception) -> KarelError:
+    return KarelError(
+        f"{directory / CHECKPOINT_FILE} is damaged ({type(error).__name__}: {error}); "
+        "start the run again with --force"
+    )
 
 
 def run_search(
@@ -102,7 +122,10 @@ def run_search(
             simulate an interruption.
     """
     strategy_type = get_strategy(spec.method)
-    config = strategy_type.Config(**spec.config)
+    try:
+        config = validate_config(strategy_type.Config(**spec.config))
+    except TypeError as error:  # a stored or hand-written config with unknown fields
+        raise KarelError(f"{spec.method}: bad config {spec.config}: {error}") from None
     # The stored config is the full one, defaults included, so a result says how it was made.
     spec = dataclasses.replace(spec, config=dataclasses.asdict(config))
     rng = np.random.default_rng(spec.seed)
@@ -118,21 +141,29 @@ def run_search(
         if directory is None:
             raise KarelError("resume needs the run directory")
         checkpoint = _load_checkpoint(directory)
-        stored = RunSpec.from_json(checkpoint["spec"])
+        try:
+            stored = RunSpec.from_json(checkpoint["spec"])
+        except (KeyError, TypeError, KarelError) as error:
+            raise _corrupt(directory, error) from None
         if stored != spec:
             raise KarelError(
                 f"{directory / CHECKPOINT_FILE} belongs to another run ({stored.to_json()}); "
                 "resume with the same method, task, budget, seed and config, or use another --out"
             )
-        rng.bit_generator.state = checkpoint["rng"]
-        evaluator.restore(EvaluatorState.from_json(checkpoint["evaluator"]))
-        strategy.load_state_dict(checkpoint["strategy"])
-        elapsed_before = float(checkpoint["wall_time"])
+        try:
+            rng.bit_generator.state = checkpoint["rng"]
+            evaluator.restore(EvaluatorState.from_json(checkpoint["evaluator"]))
+            strategy.load_state_dict(checkpoint["strategy"])
+            elapsed_before = float(checkpoint["wall_time"])
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as error:
+            raise _corrupt(directory, error) from None
         started = True
 
     def save_checkpoint(wall_time: float) -> None:
         if directory is None:
             return
+        if evaluator.best_program is not None:
+            atomic_write_text(directory / BEST_FILE, to_indented(evaluator.best_program))
         atomic_write_json(
             directory / CHECKPOINT_FILE,
             {
@@ -159,26 +190,31 @@ def run_search(
     steps = 0
     interrupted = False
     try:
-        if not started:
-            strategy.start()
-            save_checkpoint(elapsed_before + time.perf_counter() - start_time)
-        while True:
-            strategy.step()
-            steps += 1
-            if progress:
-                bar.update(evaluator.evaluations - shown)
-                shown = evaluator.evaluations
-                bar.set_postfix(
-                    best=f"{evaluator.best_return:.4f}", **strategy.progress(), refresh=False
-                )
-            now = time.perf_counter()
-            if stop_after_steps is not None and steps >= stop_after_steps:
-                save_checkpoint(elapsed_before + now - start_time)
-                interrupted = True
-                break
-            if now - last_checkpoint >= checkpoint_seconds:
-                save_checkpoint(elapsed_before + now - start_time)
-                last_checkpoint = now
+        with deferred_interrupts() as signals:
+            if not started:
+                strategy.start()
+                save_checkpoint(elapsed_before + time.perf_counter() - start_time)
+            signals.raise_if_requested()
+            while True:
+                strategy.step()
+                steps += 1
+                if signals.requested:
+                    save_checkpoint(elapsed_before + time.perf_counter() - start_time)
+                    signals.raise_if_requested()
+                if progress:
+                    bar.update(evaluator.evaluations - shown)
+                    shown = evaluator.evaluations
+                    bar.set_postfix(
+                        best=f"{evaluator.best_return:.4f}", **strategy.progress(), refresh=False
+                    )
+                now = time.perf_counter()
+                if stop_after_steps is not None and steps >= stop_after_steps:
+                    save_checkpoint(elapsed_before + now - start_time)
+                    interrupted = True
+                    break
+                if now - last_checkpoint >= checkpoint_seconds:
+                    save_checkpoint(elapsed_before + now - start_time)
+                    last_checkpoint = now
     except SearchFinished:
         pass
     finally:
