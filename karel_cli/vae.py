@@ -43,8 +43,14 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
     from synth.vae.data import load_splits
     from synth.vae.train import train_vae
 
-    model_config = config_from_args(ModelConfig, args)
-    train_config = config_from_args(TrainConfig, args)
+    if args.resume:
+        model_config, train_config, data = _resumed_settings(args)
+        args.data = data
+    else:
+        if args.data is None:
+            raise KarelError("--data DIR is required (a dataset of `karel dataset`)")
+        model_config = config_from_args(ModelConfig, args)
+        train_config = config_from_args(TrainConfig, args)
     out = Path(args.out)
     if not args.resume and ((out / LAST_FILE).exists() or (out / MODEL_FILE).exists()):
         raise KarelError(
@@ -95,6 +101,48 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
             "programs)"
         )
     return 0
+
+
+def _resumed_settings(args: argparse.Namespace) -> tuple[ModelConfig, TrainConfig, str]:
+    """The model, training settings and data of the run in --out, from its last.pt.
+
+    Flags given on the command line must agree with them, except the ones a resumed run may
+    change (--epochs, --threads, --device, --eval-batch, --checkpoint-minutes).
+    """
+    import dataclasses
+
+    from synth.vae.checkpoint import LAST_FILE, load_checkpoint
+    from synth.vae.train import RESUME_FREE_SETTINGS
+
+    last = Path(args.out) / LAST_FILE
+    if not last.exists():
+        raise KarelError(f"--resume: {last} does not exist; there is no training run to resume")
+    stored = load_checkpoint(last)
+    model_values = {f.name: stored["model_config"][f.name] for f in dataclasses.fields(ModelConfig)}
+    # Checkpoints of older versions hold only the settings that must match; the free ones then
+    # take their defaults unless given.
+    train_values = dict(stored.get("run_config") or stored["train_config"])
+    data = str(stored["data"]["directory"])
+    conflicts = []
+    if args.data is not None and Path(args.data).resolve() != Path(data).resolve():
+        conflicts.append(f"--data {args.data} (the run trains on {data})")
+    for config_type, values in ((ModelConfig, model_values), (TrainConfig, train_values)):
+        for f in dataclasses.fields(config_type):
+            given = getattr(args, f.name, None)
+            if given is None:
+                continue
+            if f.name in RESUME_FREE_SETTINGS or f.name not in values:
+                values[f.name] = given
+            elif values[f.name] != given:
+                flag = "--" + f.name.replace("_", "-")
+                conflicts.append(f"{flag} {given} (the run has {values[f.name]})")
+    if conflicts:
+        raise KarelError(
+            f"--resume continues the run in {args.out} with the settings in its {LAST_FILE}; "
+            f"these flags disagree with them: {'; '.join(conflicts)}. Drop them, or train "
+            "into another --out"
+        )
+    return ModelConfig(**model_values), TrainConfig(**train_values), data
 
 
 def _cmd_eval_vae(args: argparse.Namespace) -> int:
@@ -155,11 +203,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "every epoch. Writes MODEL_DIR/model.pt (best validation checkpoint), last.pt, "
         "config.json and metrics.csv; --resume continues an interrupted run.",
     )
-    _add_data_argument(parser)
+    _add_data_argument(parser, required=False)
     parser.add_argument("--out", required=True, metavar="MODEL_DIR", help="model directory")
     parser.add_argument(
-        "--resume", action="store_true", help="continue the run in MODEL_DIR (from last.pt)"
-    )
+        "--resume", action="store_true",
+        help="continue the run in MODEL_DIR with the settings and data stored in its last.pt "
+        "(only --epochs, --threads, --device, --eval-batch, --checkpoint-minutes may change)",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     model = parser.add_argument_group("model")
@@ -207,8 +257,9 @@ def _register_eval(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=_cmd_eval_vae)
 
 
-def _add_data_argument(parser: argparse.ArgumentParser) -> None:
+def _add_data_argument(parser: argparse.ArgumentParser, required: bool = True) -> None:
     parser.add_argument(
-        "--data", required=True, metavar="DIR",
-        help="dataset directory (`karel dataset`, or LEAPS / HPRL HDF5 files)",
+        "--data", required=required, metavar="DIR",
+        help="dataset directory (`karel dataset`, or LEAPS / HPRL HDF5 files)"
+        + ("" if required else "; required unless --resume"),
     )  # fmt: skip

@@ -130,9 +130,33 @@ def _check_config(file: Path, stored: dict[str, Any]) -> ModelConfig:
     return config
 
 
+def _check_side_config(directory: Path, stored: dict[str, Any]) -> None:
+    """A model directory's config.json is a readable copy of model.pt's settings: a damaged
+    or different one means the directory was edited or mixed up, so loading stops."""
+    side = directory / CONFIG_FILE
+    if not side.exists():
+        return
+    try:
+        values = json.loads(side.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise CheckpointError(
+            f"{side} is damaged ({error}); it is only a copy of the settings in "
+            f"{MODEL_FILE}: restore or delete it"
+        ) from None
+    model = values.get("model") if isinstance(values, dict) else None
+    if model != stored:
+        raise CheckpointError(
+            f"{side} does not describe {directory / MODEL_FILE} (its model settings differ "
+            "from the ones stored with the weights): restore it, or delete it to load the "
+            "weights as they are"
+        )
+
+
 def load_model(path: str | Path) -> ProgramVAE:
     """The model stored at `path` (a model directory or a `.pt` file), in eval mode."""
     payload = load_checkpoint(path)
+    if Path(path).is_dir():
+        _check_side_config(Path(path), payload["model_config"])
     config = _check_config(model_file(path), payload["model_config"])
     model = ProgramVAE(config)
     try:

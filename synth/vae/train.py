@@ -257,10 +257,14 @@ def _tensorboard(directory: Path) -> Any:
     return SummaryWriter(log_dir=str(directory / "tensorboard"))
 
 
+# Training settings a resumed run may change: how long it trains, and where and how fast.
+RESUME_FREE_SETTINGS = ("epochs", "threads", "eval_batch", "checkpoint_minutes", "device")
+
+
 def _comparable(config: TrainConfig) -> dict[str, Any]:
     """The settings a resumed run must share with the stored one (epochs may grow)."""
     values = dataclasses.asdict(config)
-    for free in ("epochs", "threads", "eval_batch", "checkpoint_minutes", "device"):
+    for free in RESUME_FREE_SETTINGS:
         values.pop(free)
     return values
 
@@ -355,7 +359,8 @@ def train_vae(
             optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(),
             generator=generator.get_state(), epoch=at_epoch, step=at_step, elapsed=seconds,
             partial=partial, history=history, best_epoch=best_epoch,
-            train_config=_comparable(config), data=data_info,
+            train_config=_comparable(config), run_config=dataclasses.asdict(config),
+            data=data_info,
         )  # fmt: skip
 
     steps_per_epoch = math.ceil(len(train) / config.batch_size)

@@ -173,6 +173,18 @@ def test_cli_trains_and_refuses_to_overwrite(tmp_path: Path, dataset_dir: str, c
     assert "--resume" in capsys.readouterr().err
     assert main([*argv[:6], "2", *argv[7:], "--resume"]) == 0
     assert json.loads(capsys.readouterr().out)["epochs"] == 2
+    # --resume takes everything else from last.pt: the data, the model, the training settings.
+    assert main(["train-vae", "--out", str(out), "--resume", "--epochs", "3", "--no-progress",
+                 "--json"]) == 0  # fmt: skip
+    assert json.loads(capsys.readouterr().out)["epochs"] == 3
+    assert load_model(out).config.latent == 8
+    assert main(["train-vae", "--out", str(out), "--resume", "--latent", "16", "--lr", "0.5",
+                 "--epochs", "4"]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert "--latent 16 (the run has 8)" in err and "--lr 0.5 (the run has 0.001)" in err
+    assert len(err.strip().splitlines()) == 1
+    assert main(["train-vae", "--out", str(tmp_path / "fresh")]) == 2
+    assert "--data DIR is required" in capsys.readouterr().err
 
 
 def test_eval_vae_reports_the_validation_metrics_of_a_model(
@@ -191,3 +203,20 @@ def test_eval_vae_reports_the_validation_metrics_of_a_model(
     assert summary["execution_accuracy"] == expected.execution_accuracy
     assert main(["eval-vae", "--data", dataset_dir, "--model", str(tmp_path / "none")]) == 2
     assert "model.pt" in capsys.readouterr().err
+
+
+def test_a_damaged_or_foreign_config_json_stops_loading(tmp_path: Path) -> None:
+    torch.manual_seed(3)
+    model = ProgramVAE(ModelConfig(**_SMALL))
+    save_checkpoint(tmp_path / MODEL_FILE, model)
+    side = tmp_path / "config.json"
+    side.write_text(json.dumps({"model": model.config.to_json()}))
+    assert load_model(tmp_path).config == model.config
+    side.write_bytes(b"\x00{not json")
+    with pytest.raises(CheckpointError, match="config.json is damaged"):
+        load_model(tmp_path)
+    side.write_text(json.dumps({"model": {**model.config.to_json(), "latent": 999}}))
+    with pytest.raises(CheckpointError, match="does not describe"):
+        load_model(tmp_path)
+    side.unlink()
+    assert load_model(tmp_path).config == model.config
