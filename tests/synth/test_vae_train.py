@@ -213,7 +213,7 @@ def test_a_damaged_or_foreign_config_json_stops_loading(tmp_path: Path) -> None:
     side.write_text(json.dumps({"model": model.config.to_json()}))
     assert load_model(tmp_path).config == model.config
     side.write_bytes(b"\x00{not json")
-    with pytest.raises(CheckpointError, match="config.json is damaged"):
+    with pytest.raises(CheckpointError, match=r"config\.json is damaged"):
         load_model(tmp_path)
     side.write_text(json.dumps({"model": {**model.config.to_json(), "latent": 999}}))
     with pytest.raises(CheckpointError, match="does not describe"):
