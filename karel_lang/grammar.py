@@ -2,6 +2,10 @@
 
 The grammar ships inside the installed package (`karel_lang/grammars/karel.lark`, see
 pyproject.toml); in a source checkout it is read from the top-level `grammars/` folder.
+
+This module reads the grammar only (its terminals, its LALR analysis); it imports nothing else
+of the package, so everything built from the grammar (the lexer, the AST builder, the parser,
+the masks, the vocabularies) can import it.
 """
 
 from __future__ import annotations
@@ -19,8 +23,9 @@ __all__ = [
     "COUNT_TERMINAL",
     "GRAMMAR_VERSION",
     "Terminal",
+    "analysis_parser",
+    "count_of",
     "grammar_text",
-    "lark_parser",
     "terminals",
 ]
 
@@ -48,23 +53,9 @@ def grammar_text() -> str:
 
 
 @cache
-def lark_parser() -> lark.Lark:
-    """The strict LALR parser of the grammar, without a lexer (tokens come from parser.py)."""
-    from karel_lang.parser import _AstBuilder, _WhitespaceLexer
-
-    return lark.Lark(
-        grammar_text(),
-        parser="lalr",
-        strict=True,
-        start=["program", "composed"],
-        lexer=_WhitespaceLexer,
-        transformer=_AstBuilder(),
-    )
-
-
-@cache
-def _analysis_parser() -> lark.Lark:
-    """The same grammar without a transformer, for reading terminals and the LALR table."""
+def analysis_parser() -> lark.Lark:
+    """The grammar's strict LALR parser with lark's defaults, for reading its terminals, rules
+    and LALR table (the parser that builds ASTs is `karel_lang.parser`'s)."""
     return lark.Lark(grammar_text(), parser="lalr", strict=True, start=["program", "composed"])
 
 
@@ -72,7 +63,7 @@ def _analysis_parser() -> lark.Lark:
 def terminals() -> tuple[Terminal, ...]:
     """The grammar's terminals in declaration order (which is vocabulary order, SPEC §1.2)."""
     out = []
-    for term in _analysis_parser().terminals:
+    for term in analysis_parser().terminals:
         pattern = term.pattern
         text = pattern.value if isinstance(pattern, lark.lexer.PatternStr) else None
         if text is None and term.name != COUNT_TERMINAL:
@@ -83,7 +74,7 @@ def terminals() -> tuple[Terminal, ...]:
 
 def count_of(word: str) -> int | None:
     """The repeat count of a token `R=n` if `word` matches the grammar's COUNT terminal."""
-    pattern = next(t for t in _analysis_parser().terminals if t.name == COUNT_TERMINAL).pattern
+    pattern = next(t for t in analysis_parser().terminals if t.name == COUNT_TERMINAL).pattern
     if re.fullmatch(pattern.to_regexp(), word):
         match = _COUNT_RE.fullmatch(word)
         assert match is not None

@@ -52,7 +52,7 @@ import numpy as np
 from lark.parsers.lalr_analysis import Reduce, Shift
 
 from karel_lang.errors import KarelValueError
-from karel_lang.grammar import _analysis_parser
+from karel_lang.grammar import analysis_parser
 from karel_lang.vocab import Vocabulary, get_vocabulary
 
 __all__ = [
@@ -104,7 +104,7 @@ class _Automaton:
 def _rules() -> dict[str, list[tuple[_Symbol, ...]]]:
     """The grammar's rules by origin, plus the root rule `$root -> program` of the start state."""
     by_origin: dict[str, list[tuple[_Symbol, ...]]] = {_ROOT: [((_START, False),)]}
-    for rule in _analysis_parser().rules:
+    for rule in analysis_parser().rules:
         expansion = tuple((str(sym.name), sym.is_term) for sym in rule.expansion)
         by_origin.setdefault(str(rule.origin.name), []).append(expansion)
     return by_origin
@@ -148,7 +148,7 @@ def _automaton() -> _Automaton:
     with two open kernel items (which the cost decomposition relies on not existing), raises
     instead of producing wrong masks.
     """
-    table = _analysis_parser().parser.parser.parser.parse_table
+    table = analysis_parser().parser.parser.parser.parse_table
     rules = _rules()
     yields = _min_yields(rules)
     actions: dict[int, dict[str, _Action]] = {}

@@ -1,45 +1,58 @@
 """Parsing Karel program text into the AST, with errors that point at the input.
 
 Tokens are whitespace-separated words (the LEAPS format); layout is free, so the one-line form
-and the indented form of the paper's figures both parse. The parser is lark's strict LALR parser
-of `grammars/karel.lark`; the AST is built by callbacks at each reduction, so parsing is
-iterative and deep nesting never hits Python's recursion limit.
+and the indented form of the paper's figures both parse. Two paths read one grammar:
+
+- the fast path: the words become word codes (`karel_lang.lexer`), lark's own LALR table of
+  `grammars/karel.lark` runs over them in a compiled loop (`karel_lang.lalr`), and the AST is
+  built from the reduction events (`karel_lang.ast_builder.build_program`);
+- lark's strict LALR parser of the same grammar, with the AST built by callbacks at each
+  reduction (`AstBuilder`). Whatever the fast path rejects (an unknown word, a syntax error) is
+  parsed again here, so every error message is lark's.
+
+Both are iterative, so deep nesting never hits Python's recursion limit. A differential test
+(tests/karel_lang/test_fast_parse.py) checks that both give equal ASTs and equal errors.
 """
 
 from __future__ import annotations
 
-import re
-from collections.abc import Iterator
 from functools import cache
 
 import lark
+import numpy as np
 from lark.exceptions import UnexpectedInput, UnexpectedToken
 
-from karel_lang.ast import (
-    Action,
-    ActionKind,
-    ComposedProgram,
-    If,
-    IfElse,
-    Not,
-    Perception,
-    PerceptionKind,
-    Program,
-    Repeat,
-    While,
-)
+from karel_lang.ast import ComposedProgram, Program
+from karel_lang.ast_builder import AstBuilder, build_program
 from karel_lang.errors import KarelSyntaxError, KarelValueError
-from karel_lang.grammar import COUNT_TERMINAL, count_of, lark_parser, terminals
+from karel_lang.grammar import COUNT_TERMINAL, grammar_text, terminals
+from karel_lang.lalr import reductions, tables
+from karel_lang.lexer import WORD, UnknownWord, WhitespaceLexer, terminal_of_word, word_codes
 
-__all__ = ["parse", "parse_any", "parse_composed", "token_words"]
+__all__ = [
+    "lark_parse",
+    "lark_parser",
+    "parse",
+    "parse_any",
+    "parse_codes",
+    "parse_composed",
+    "token_words",
+]
 
-_WORD = re.compile(r"\S+")
 _END = "$END"
 
 
 @cache
-def _text_to_terminal() -> dict[str, str]:
-    return {t.text: t.name for t in terminals() if t.text is not None}
+def lark_parser() -> lark.Lark:
+    """Lark's strict LALR parser of the grammar, building ASTs (the reference and error path)."""
+    return lark.Lark(
+        grammar_text(),
+        parser="lalr",
+        strict=True,
+        start=["program", "composed"],
+        lexer=WhitespaceLexer,
+        transformer=AstBuilder(),
+    )
 
 
 def _terminal_display(name: str) -> str:
@@ -54,80 +67,28 @@ def _terminal_display(name: str) -> str:
     return name
 
 
-class _UnknownWord(Exception):
-    def __init__(self, word: str, position: int) -> None:
-        super().__init__(word)
-        self.word = word
-        self.position = position
+def parse_codes(codes: np.ndarray, start: str = "program") -> Program | ComposedProgram | None:
+    """The AST of a program given as word codes (uint8, `karel_lang.lexer.word_codes`), parsed
+    from `start` (`program` or `composed`); None when the codes are not a valid program.
+
+    The fast path, without error messages: callers with text use `parse`, which reports the
+    error; `karel_lang.vocab.decode` reaches it from token ids without printing text.
+    """
+    events = reductions(codes, start)
+    if events is None:
+        return None
+    t = tables()
+    return build_program(events.tolist(), t.rule_ops, t.rule_leaves)
 
 
-def _classify(word: str) -> str | None:
-    name = _text_to_terminal().get(word)
-    if name is None and count_of(word) is not None:
-        name = COUNT_TERMINAL
-    return name
-
-
-class _WhitespaceLexer(lark.lexer.Lexer):
-    """Splits the text at whitespace and maps each word to its terminal by exact match."""
-
-    def __init__(self, lexer_conf: object) -> None:
-        pass
-
-    def lex(self, data: str) -> Iterator[lark.Token]:  # type: ignore[override]
-        for match in _WORD.finditer(data):
-            word = match.group()
-            name = _classify(word)
-            if name is None:
-                raise _UnknownWord(word, match.start())
-            yield lark.Token(name, word, start_pos=match.start())
-
-
-def _not_token(items: list[object]) -> list[object]:
-    return [item for item in items if not isinstance(item, lark.Token)]
-
-
-class _AstBuilder(lark.Transformer):
-    """Builds AST nodes at each LALR reduction (one method per grammar rule)."""
-
-    def program(self, items: list[object]) -> Program:
-        (body,) = _not_token(items)
-        return Program(body)  # type: ignore[arg-type]
-
-    def composed(self, items: list[object]) -> ComposedProgram:
-        return ComposedProgram(tuple(items))  # type: ignore[arg-type]
-
-    def stmts(self, items: list[object]) -> tuple[object, ...]:
-        return tuple(items)
-
-    def while_stmt(self, items: list[object]) -> While:
-        cond, body = _not_token(items)
-        return While(cond, body)  # type: ignore[arg-type]
-
-    def repeat_stmt(self, items: list[object]) -> Repeat:
-        count = next(t for t in items if isinstance(t, lark.Token) and t.type == COUNT_TERMINAL)
-        (body,) = _not_token(items)
-        value = count_of(str(count))
-        assert value is not None
-        return Repeat(value, body)  # type: ignore[arg-type]
-
-    def if_stmt(self, items: list[object]) -> If:
-        cond, body = _not_token(items)
-        return If(cond, body)  # type: ignore[arg-type]
-
-    def ifelse_stmt(self, items: list[object]) -> IfElse:
-        cond, then_body, else_body = _not_token(items)
-        return IfElse(cond, then_body, else_body)  # type: ignore[arg-type]
-
-    def negation(self, items: list[object]) -> Not:
-        (perception,) = _not_token(items)
-        return Not(perception)  # type: ignore[arg-type]
-
-    def action(self, items: list[lark.Token]) -> Action:
-        return Action(ActionKind(str(items[0])))
-
-    def perception(self, items: list[lark.Token]) -> Perception:
-        return Perception(PerceptionKind(str(items[0])))
+def _fast_parse(text: str, start: str) -> Program | ComposedProgram | None:
+    # str.split() and WORD (`\S+`) cut at the same characters (both use Python's whitespace
+    # test; a test pins it), so the words here are the words lark's lexer reads.
+    try:
+        data = bytes(map(word_codes().code_of.__getitem__, text.split()))
+    except KeyError:  # a word that is no terminal: lark reports it
+        return None
+    return parse_codes(np.frombuffer(data, np.uint8), start)
 
 
 def _line_col(text: str, position: int) -> tuple[int, int]:
@@ -195,8 +156,8 @@ def _error(
 def _expected_before(text: str, position: int, start: str) -> set[str]:
     """The terminals the parser accepts after the words that precede `position`."""
     interactive = lark_parser().parse_interactive("", start=start)
-    for match in _WORD.finditer(text, 0, position):
-        name = _classify(match.group())
+    for match in WORD.finditer(text, 0, position):
+        name = terminal_of_word(match.group())
         assert name is not None
         interactive.feed_token(lark.Token(name, match.group()))
     return set(interactive.accepts())
@@ -205,9 +166,18 @@ def _expected_before(text: str, position: int, start: str) -> set[str]:
 def _parse(text: str, start: str, filename: str | None) -> object:
     if not isinstance(text, str):
         raise KarelValueError(f"parse() takes program text (str), got {type(text).__name__}")
+    tree = _fast_parse(text, start)
+    if tree is not None:
+        return tree
+    return lark_parse(text, start, filename)
+
+
+def lark_parse(text: str, start: str = "program", filename: str | None = None) -> object:
+    """Parse with lark alone (the reference the fast path is tested against; every error is
+    raised from here)."""
     try:
         return lark_parser().parse(text, start=start)
-    except _UnknownWord as unknown:
+    except UnknownWord as unknown:
         expected = _expected_before(text, unknown.position, start)
         note = f"unknown token {_shown_word(unknown.word)}; "
         raise _error(text, unknown.position, unknown.word, expected, filename, note) from None
@@ -248,4 +218,4 @@ def parse_any(text: str, *, filename: str | None = None) -> Program | ComposedPr
 
 def token_words(text: str) -> list[str]:
     """The whitespace-separated words of a program text."""
-    return _WORD.findall(text)
+    return WORD.findall(text)

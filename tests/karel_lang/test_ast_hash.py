@@ -9,7 +9,7 @@ import pickle
 from hypothesis import given
 
 from karel_lang import testing as kst
-from karel_lang.ast import Action, ActionKind, Node, Perception, PerceptionKind, Program, While
+from karel_lang.ast import Action, ActionKind, Node, Not, Perception, PerceptionKind, Program, While
 from karel_lang.parser import parse
 from karel_lang.visitor import iter_nodes, replace
 
@@ -17,6 +17,10 @@ TEXT = (
     "DEF run m( WHILE c( frontIsClear c) w( move IF c( not c( markersPresent c) c) "
     "i( putMarker i) w) REPEAT R=4 r( turnLeft r) m)"
 )
+
+
+def _is_leaf(node: Node) -> bool:
+    return isinstance(node, (Action, Perception, Not))
 
 
 def _cached(node: Node) -> int:
@@ -41,7 +45,9 @@ def test_hash_follows_value_equality(program: Program) -> None:
 
 def test_hash_is_cached_on_every_node_and_reused_by_a_neighbour() -> None:
     program = parse(TEXT)
-    assert _cached(program) == 0
+    # The parser shares one node per action, perception and negated perception (value
+    # objects), which earlier parses may have hashed; every other node is new, not hashed yet.
+    assert all(n._hash is None for n in iter_nodes(program) if not _is_leaf(n))
     hash(program)
     assert _cached(program) == sum(1 for _ in iter_nodes(program))
     loop = program.body[0]

@@ -1,0 +1,170 @@
+"""The fast parse path against lark: equal ASTs on valid text, equal errors on invalid text.
+
+`parse` first runs lark's LALR table in a compiled loop (`karel_lang.lalr`) and falls back to
+lark (`lark_parse`) on any rejection. Here the two are compared on programs from the
+hypothesis strategies and both samplers, in both print styles, and on mutants of them (a word
+deleted, inserted, swapped with its neighbour or replaced), most of which are invalid.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from karel_lang import testing as kst
+from karel_lang.ast import ComposedProgram, Program
+from karel_lang.errors import KarelSyntaxError
+from karel_lang.lexer import WORD, word_codes
+from karel_lang.parser import lark_parse, parse, parse_any, parse_codes, parse_composed
+from karel_lang.printer import to_indented, to_line
+from karel_lang.samplers import DatasetSampler, LelisSampler
+
+# Words a mutation may insert: every terminal, a count outside 0..19 and two non-words.
+_WORDS = [*word_codes().words, "R=20", "R=07", "run(", "Move"]
+
+
+def _outcome(function, text: str, start: str) -> object:
+    """The AST, or the error as everything a caller can see of it."""
+    try:
+        return function(text, start)
+    except KarelSyntaxError as error:
+        return (
+            "error",
+            str(error),
+            error.line,
+            error.column,
+            error.token,
+            error.expected,
+            error.context,
+        )
+
+
+def _ours(text: str, start: str) -> object:
+    return {"program": parse, "composed": parse_composed}[start](text)
+
+
+def _fast(text: str, start: str) -> object:
+    """The fast path alone: the AST, or None where it hands the text to lark."""
+    codes = word_codes().code_of
+    words = text.split()
+    if not all(word in codes for word in words):
+        return None
+    return parse_codes(np.array([codes[word] for word in words], np.uint8), start)
+
+
+def _assert_same(text: str) -> None:
+    for start in ("program", "composed"):
+        expected = _outcome(lark_parse, text, start)
+        assert _outcome(_ours, text, start) == expected, (start, text)
+        # The fast path accepts exactly what lark accepts, with the same AST.
+        fast = _fast(text, start)
+        assert fast == (None if isinstance(expected, tuple) else expected), (start, text)
+
+
+@given(kst.programs(max_depth=5, max_body=4))
+def test_programs_parse_to_lark_ast(program: Program) -> None:
+    for text in (to_line(program), to_indented(program)):
+        assert parse(text) == lark_parse(text) == program
+        _assert_same(text)
+
+
+@given(kst.composed_programs())
+def test_composed_programs_parse_to_lark_ast(program: ComposedProgram) -> None:
+    text = to_line(program)
+    assert parse_composed(text) == lark_parse(text, "composed") == program
+    _assert_same(text)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sampled_programs_parse_to_lark_ast(seed: int) -> None:
+    samplers = [DatasetSampler("hprl", seed=seed), DatasetSampler("leaps", seed=seed)]
+    programs = [s.program() for s in samplers for _ in range(50)]
+    programs += LelisSampler(seed=seed).programs(100)
+    for program in programs:
+        text = to_line(program)
+        assert _fast(text, "program") == lark_parse(text) == program
+
+
+_MUTATIONS = ("delete", "insert", "swap", "replace")
+
+
+@st.composite
+def _mutants(draw: st.DrawFn) -> str:
+    program = draw(st.one_of(kst.programs(max_depth=4), kst.composed_programs(max_programs=2)))
+    words = to_line(program).split()
+    for _ in range(draw(st.integers(1, 3))):
+        kind = draw(st.sampled_from(_MUTATIONS))
+        at = draw(st.integers(0, len(words)))
+        if kind == "insert":
+            words.insert(at, draw(st.sampled_from(_WORDS)))
+        elif words and kind == "delete":
+            del words[min(at, len(words) - 1)]
+        elif len(words) > 1 and kind == "swap":
+            at = min(at, len(words) - 2)
+            words[at], words[at + 1] = words[at + 1], words[at]
+        elif words:
+            words[min(at, len(words) - 1)] = draw(st.sampled_from(_WORDS))
+    layout = draw(st.sampled_from([" ", "\n", "  \t", "\n    "]))
+    return layout.join(words)
+
+
+@given(_mutants())
+def test_mutants_give_lark_asts_and_lark_errors(text: str) -> None:
+    _assert_same(text)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "",
+        "   \n ",
+        "DEF",
+        "DEF run m( m)",
+        "DEF run m( move m) DEF run m( move m)",
+        "DEF run m( move m) trailing",
+        "DEF run m( REPEAT R=20 r( move r) m)",
+        "DEF run m( REPEAT R=19 r( move r) m)",
+        "DEF run m( IF c( not c( not c( frontIsClear c) c) c) i( move i) m)",
+        "DEF run m( move\u00a0move m)",  # a no-break space separates words too
+    ],
+)
+def test_edge_cases_match_lark(text: str) -> None:
+    _assert_same(text)
+
+
+def test_str_split_and_the_lexer_cut_at_the_same_characters() -> None:
+    # The fast path splits with str.split(), lark's lexer with `\S+`: every code point must be
+    # whitespace to both or to neither.
+    space = re.compile(r"\s")
+    differ = [c for c in map(chr, range(sys.maxunicode + 1)) if c.isspace() != bool(space.match(c))]
+    assert differ == []
+    text = "DEF\u2003run\x1cm(\u3000move\x85m)"
+    assert text.split() == WORD.findall(text)
+
+
+def test_parse_any_unwraps_one_program() -> None:
+    assert isinstance(parse_any("DEF run m( move m)"), Program)
+    assert isinstance(parse_any("DEF run m( move m) DEF run m( move m)"), ComposedProgram)
+
+
+def test_parse_codes_rejects_without_raising() -> None:
+    codes = word_codes().code_of
+    valid = np.array([codes[w] for w in ["DEF", "run", "m(", "move", "m)"]], np.uint8)
+    assert parse_codes(valid) == parse("DEF run m( move m)")
+    assert parse_codes(valid[:-1]) is None
+    assert parse_codes(np.zeros(0, np.uint8)) is None
+    assert parse_codes(np.concatenate([valid, valid]), "composed") == parse_composed(
+        "DEF run m( move m) DEF run m( move m)"
+    )
+
+
+def test_deep_nesting_parses_without_recursion() -> None:
+    depth = 2_000
+    text = "DEF run m( " + "WHILE c( frontIsClear c) w( " * depth + "move" + " w)" * depth + " m)"
+    program = parse(text)
+    assert to_line(program) == text
