@@ -12,6 +12,7 @@ from __future__ import annotations
 import difflib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cache
 from types import MappingProxyType
 
 import numpy as np
@@ -19,7 +20,8 @@ import numpy as np
 from karel_lang.ast import Program
 from karel_lang.errors import KarelSyntaxError, VocabularyError
 from karel_lang.grammar import COUNT_TERMINAL, terminals
-from karel_lang.parser import parse
+from karel_lang.lexer import word_codes
+from karel_lang.parser import parse, parse_codes
 from karel_lang.printer import to_tokens
 
 __all__ = [
@@ -204,11 +206,35 @@ def _ids_text(ids: Sequence[int] | np.ndarray, vocab: Vocabulary) -> str:
     return " ".join(words)
 
 
+@cache
+def word_codes_of(vocab: Vocabulary) -> np.ndarray:
+    """uint8 (size,): each id's word code (`karel_lang.lexer.word_codes`); `<pad>` has none
+    and maps to 255, which no word has."""
+    codes = word_codes().code_of
+    table = np.full(vocab.size, 255, np.uint8)
+    for index, token in enumerate(vocab.tokens[: vocab.pad_id]):
+        table[index] = codes[token]
+    return table
+
+
+def program_codes(ids: np.ndarray, vocab: Vocabulary) -> np.ndarray | None:
+    """The word codes of the ids before the first `<pad>` of a 1-D integer id array, or None
+    when one of them is outside the vocabulary."""
+    if ids.dtype.kind not in "iu":  # an empty float array, say: the text path handles it
+        return None
+    pads = np.flatnonzero(ids == vocab.pad_id)
+    prefix = ids[: pads[0]] if pads.size else ids
+    if prefix.size and (prefix.min() < 0 or prefix.max() >= vocab.size):
+        return None
+    return word_codes_of(vocab)[prefix]
+
+
 def decode(ids: Sequence[int] | np.ndarray, vocab: Vocabulary | str) -> Program:
     """The program that `ids` spell, up to the first `<pad>`.
 
     Raises KarelSyntaxError if the tokens are not exactly one valid program, VocabularyError
-    for an id outside the vocabulary.
+    for an id outside the vocabulary. Valid ids go straight to the parser's table-driven path
+    (no text); anything else is spelled out and parsed as text, which raises the error.
     """
     vocab = get_vocabulary(vocab)
     array = np.asarray(ids)
@@ -217,6 +243,11 @@ def decode(ids: Sequence[int] | np.ndarray, vocab: Vocabulary | str) -> Program:
             f"decode() takes a 1-D sequence of integer ids, got an array of shape {array.shape} "
             f"and dtype {array.dtype}; use decode_batch for 2-D arrays"
         )
+    codes = program_codes(array, vocab)
+    if codes is not None:
+        program = parse_codes(codes)
+        if program is not None:
+            return program  # type: ignore[return-value]
     text = _ids_text(array, vocab)
     try:
         return parse(text)

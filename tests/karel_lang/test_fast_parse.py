@@ -18,11 +18,12 @@ from hypothesis import strategies as st
 
 from karel_lang import testing as kst
 from karel_lang.ast import ComposedProgram, Program
-from karel_lang.errors import KarelSyntaxError
+from karel_lang.errors import KarelSyntaxError, VocabularyError
 from karel_lang.lexer import WORD, word_codes
 from karel_lang.parser import lark_parse, parse, parse_any, parse_codes, parse_composed
 from karel_lang.printer import to_indented, to_line
 from karel_lang.samplers import DatasetSampler, LelisSampler
+from karel_lang.vocab import HPRL, LEAPS, decode, encode, program_codes
 
 # Words a mutation may insert: every terminal, a count outside 0..19 and two non-words.
 _WORDS = [*word_codes().words, "R=20", "R=07", "run(", "Move"]
@@ -168,3 +169,58 @@ def test_deep_nesting_parses_without_recursion() -> None:
     text = "DEF run m( " + "WHILE c( frontIsClear c) w( " * depth + "move" + " w)" * depth + " m)"
     program = parse(text)
     assert to_line(program) == text
+
+
+def _decode_through_text(ids: list[int], vocab) -> object:
+    """What `decode` did before the direct path: spell the ids, then parse the text."""
+    try:
+        words = []
+        for index in ids:
+            token = vocab.token_of(index)
+            if index == vocab.pad_id:
+                break
+            words.append(token)
+        return lark_parse(" ".join(words))
+    except KarelSyntaxError as error:
+        return ("error", str(error.with_filename(f"<{vocab.name} ids>")))
+    except VocabularyError as error:
+        return ("vocabulary", str(error))
+
+
+def _decode_outcome(ids: list[int], vocab) -> object:
+    try:
+        return decode(np.array(ids, dtype=np.int64), vocab)
+    except KarelSyntaxError as error:
+        return ("error", str(error))
+    except VocabularyError as error:
+        return ("vocabulary", str(error))
+
+
+@given(kst.programs(max_count=19), st.integers(0, 4))
+def test_decode_reads_ids_without_text(program: Program, pads: int) -> None:
+    ids = encode(program, LEAPS)
+    padded = np.concatenate([ids, np.full(pads, LEAPS.pad_id)])
+    codes = program_codes(padded, LEAPS)
+    assert codes is not None and parse_codes(codes) == program  # the direct path took it
+    assert decode(padded, LEAPS) == program
+
+
+@given(
+    st.sampled_from([HPRL, LEAPS]).flatmap(
+        lambda vocab: st.tuples(
+            st.just(vocab),
+            st.one_of(
+                kst.programs(min_count=2, max_count=5).map(lambda p: encode(p, "hprl").tolist()),
+                st.lists(st.integers(-1, vocab.size), max_size=30),
+            ),
+        )
+    ),
+    st.data(),
+)
+def test_decode_matches_the_text_path_on_mutated_ids(pair, data: st.DataObject) -> None:
+    vocab, ids = pair
+    ids = list(ids)
+    if ids and data.draw(st.booleans()):
+        at = data.draw(st.integers(0, len(ids) - 1))
+        ids[at] = data.draw(st.integers(-1, vocab.size))
+    assert _decode_outcome(ids, vocab) == _decode_through_text(ids, vocab)
