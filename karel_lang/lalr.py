@@ -27,21 +27,12 @@ from lark.parsers.lalr_analysis import Shift
 
 from karel_lang.ast_builder import NODE_OF_RULE, NodeOp, leaf_of_word
 from karel_lang.grammar import COUNT_TERMINAL, analysis_parser, terminals
+from karel_lang.lalr_loop import EMIT, EMIT_CHILDREN, EMIT_COUNT, INLINE, PASS, compiled_drive
 from karel_lang.lexer import word_codes
 
 __all__ = ["END", "LalrTables", "reductions", "tables"]
 
 END = "$END"
-
-# How a reduction of a rule treats the values of its children (column KIND of `LalrTables.rules`).
-INLINE = 0  # a `_` helper: its children's values become its parent's, no event
-PASS = 1  # a `?rule` with one child: the child's value passes through, no event
-EMIT = 2  # an event without argument; the result is one value
-EMIT_CHILDREN = 3  # an event whose argument is the number of values reduced into it
-EMIT_COUNT = 4  # an event whose argument is the repeat count of the word at start + OFFSET
-
-# Columns of `LalrTables.rules`.
-LENGTH, GOTO, KIND, OFFSET = range(4)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -53,7 +44,8 @@ class LalrTables:
     nonterminal column, go) to state v - 1; v < 0 reduce by rule -v - 1. Columns: the
     terminals in `terminals()` order, then `$END`, then the nonterminals."""
     rules: np.ndarray
-    """int64 (rules, 4): length, the column of the rule's nonterminal, KIND, OFFSET."""
+    """int64 (rules, 4): length, the column of the rule's nonterminal, how its reduction
+    treats values (`karel_lang.lalr_loop` INLINE .. EMIT_COUNT), and the COUNT word's offset."""
     words: np.ndarray
     """int64 (word codes, 2): each word code's terminal column and repeat count (-1)."""
     start: dict[str, int]
@@ -161,69 +153,9 @@ def tables() -> LalrTables:
 
 
 @cache
-def _kernel():
-    # numba is imported on first use, so importing the language package stays light.
-    import numba
-
-    @numba.njit(cache=True)
-    def drive(codes, words, table, rules, start, end, end_column):
-        """Run the automaton over `codes`; (events, -1) on acceptance, (empty, position) when
-        the word at `position` (len(codes) for the end of input) is rejected."""
-        n = codes.shape[0]
-        states = np.empty(n + 2, np.int64)
-        values = np.empty(n + 2, np.int64)  # values each stack entry holds
-        firsts = np.empty(n + 2, np.int64)  # the word each stack entry starts at
-        events = np.empty(2 * n + 2, np.int64)
-        top = 0
-        states[0] = start
-        emitted = 0
-        position = 0
-        column = words[codes[0], 0] if n > 0 else end_column
-        while True:
-            action = table[states[top], column]
-            if action > 0:  # shift the word
-                top += 1
-                states[top] = action - 1
-                values[top] = 0
-                firsts[top] = position
-                position += 1
-                column = words[codes[position], 0] if position < n else end_column
-                continue
-            if action == 0:
-                return events[:0], position
-            rule = -action - 1
-            length = rules[rule, 0]
-            held = 0
-            first = position if length == 0 else firsts[top - length + 1]
-            for entry in range(top - length + 1, top + 1):
-                held += values[entry]
-            top -= length
-            kind = rules[rule, 2]
-            if kind >= EMIT:
-                events[emitted] = rule
-                emitted += 1
-                if kind == EMIT_CHILDREN:
-                    events[emitted] = held
-                    emitted += 1
-                elif kind == EMIT_COUNT:
-                    events[emitted] = words[codes[first + rules[rule, 3]], 1]
-                    emitted += 1
-                held = 1
-            target = table[states[top], rules[rule, 1]] - 1
-            if column == end_column and target == end:
-                return events[:emitted], -1
-            top += 1
-            states[top] = target
-            values[top] = held
-            firsts[top] = first
-
-    return drive
-
-
-@cache
 def _bound(start: str):
     t = tables()
-    return _kernel(), t.words, t.table, t.rules, t.start[start], t.end[start], t.end_column
+    return compiled_drive(), t.words, t.table, t.rules, t.start[start], t.end[start], t.end_column
 
 
 def reductions(codes: np.ndarray, start: str) -> np.ndarray | None:

@@ -103,8 +103,8 @@ _FRAGMENT_LIMIT = 200_000
 class CompiledProgram:
     """A program's instruction array, ready for `karel_lang.interpreter.run_batch`."""
 
-    program: Program | ComposedProgram
-    """The source AST."""
+    program: Program | ComposedProgram | None
+    """The source AST (None when compiled straight from tokens, `from_tokens.compile_codes`)."""
     code: np.ndarray
     """int32 (N, 4): (opcode, a, b, relative jump) per instruction; read-only."""
     starts: np.ndarray

@@ -1,0 +1,212 @@
+"""Compiling word codes or token ids straight into the core's instruction array, with no AST.
+
+The VAE decodes token ids, the datasets store them and `karel eval --batch` reads words; none
+of them needs AST objects to evaluate a program. Here the grammar's LALR loop
+(`karel_lang.lalr_loop.drive`, lark's table of karel.lark) and a code generator run in one
+compiled call: the generator replays the loop's reduction events on a stack of code
+fragments, in the layouts of `compile.py` (its docstring has the table), and the result is a
+`CompiledProgram` without a source AST. A differential test
+(tests/karel_lang/test_from_tokens.py) checks that the code is exactly `compile_program`'s.
+
+Fragments are built in place: the values on the stack are consecutive ranges at the end of one
+code buffer, so a reduction that wraps its body in a head (COND, LOOP, RINIT/RNEXT) moves the
+body up by the head's length and writes the head in front; bodies are short, so the moves cost
+less than the fragment lists `compile.py` joins.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numba
+import numpy as np
+
+from karel_lang.ast_builder import NodeOp
+from karel_lang.interpreter.compile import (
+    OP_ACT,
+    OP_COND,
+    OP_END,
+    OP_JUMP,
+    OP_LOOP,
+    OP_RINIT,
+    OP_RNEXT,
+    CompiledProgram,
+)
+from karel_lang.lalr import tables
+from karel_lang.lalr_loop import compiled_drive
+from karel_lang.lexer import word_codes
+from karel_lang.vocab import Vocabulary, get_vocabulary, program_codes
+
+__all__ = ["compile_codes", "compile_ids", "compile_words"]
+
+_drive = compiled_drive()
+
+# NodeOp values as module constants, which numba folds into the compiled code.
+_ACTION = NodeOp.ACTION
+_PERCEPTION = NodeOp.PERCEPTION
+_NEGATION = NodeOp.NEGATION
+_STMTS = NodeOp.STMTS
+_WHILE = NodeOp.WHILE
+_IF = NodeOp.IF
+_IFELSE = NodeOp.IFELSE
+_REPEAT = NodeOp.REPEAT
+_PROGRAM = NodeOp.PROGRAM
+_COMPOSED = NodeOp.COMPOSED
+
+
+@numba.njit(cache=True)
+def _open(code, size, at, width):
+    """Move code[at:size] up by `width` rows, leaving rows at..at+width-1 to be written."""
+    for row in range(size - 1, at - 1, -1):
+        code[row + width] = code[row]
+
+
+@numba.njit(cache=True)
+def _put(code, row, op, a, b, jump):
+    code[row, 0] = op
+    code[row, 1] = a
+    code[row, 2] = b
+    code[row, 3] = jump
+
+
+@numba.njit(cache=True)
+def _generate(codes, words, table, rules, start, end, end_column, ops, leaf):
+    """(code, starts, n_while, n_repeat, ok) for word codes parsed from `start`."""
+    events, rejected = _drive(codes, words, table, rules, start, end, end_column)
+    n = codes.shape[0]
+    # Each instruction stands for at least one word (ACT) or wraps a body with at least as
+    # many words as it adds (see compile.py's layouts), so n + 1 rows always suffice.
+    code = np.zeros((n + 1, 4), np.int32)
+    starts = np.zeros(n + 1, np.int64)
+    if rejected >= 0:
+        return code[:0], starts[:0], 0, 0, False
+    # The value stack: a fragment's first row (kind 0), or a condition (kind 1: a, b).
+    kind = np.empty(n + 1, np.int64)
+    first = np.empty(n + 1, np.int64)
+    perception = np.empty(n + 1, np.int64)
+    negated = np.empty(n + 1, np.int64)
+    top = -1
+    size = 0
+    programs = 0
+    n_while = 0
+    n_repeat = 0
+    index = 0
+    while index < events.shape[0]:
+        rule = events[index]
+        index += 1
+        op = ops[rule]
+        if op == _ACTION:
+            _put(code, size, OP_ACT, leaf[rule], 0, 0)
+            top += 1
+            kind[top] = 0
+            first[top] = size
+            size += 1
+        elif op == _PERCEPTION:
+            top += 1
+            kind[top] = 1
+            perception[top] = leaf[rule]
+            negated[top] = 0
+        elif op == _NEGATION:
+            negated[top] = 1
+        elif op in (_STMTS, _COMPOSED):  # k fragments, consecutive: now one
+            k = events[index]
+            index += 1
+            body = first[top - k + 1]
+            top -= k - 1
+            kind[top] = 0
+            first[top] = body
+        elif op == _PROGRAM:
+            _put(code, size, OP_END, 0, 0, 0)
+            size += 1
+            starts[programs] = first[top]
+            programs += 1
+        elif op == _REPEAT:
+            count = events[index]
+            index += 1
+            at = first[top]
+            length = size - at
+            _open(code, size, at, 2)
+            _put(code, at, OP_RINIT, 0, count, 0)
+            _put(code, at + 1, OP_RNEXT, 0, 0, length + 2)
+            size += 2
+            _put(code, size, OP_JUMP, 0, 0, -(length + 1))
+            size += 1
+            n_repeat += 1
+        elif op == _IFELSE:
+            at = first[top - 1]
+            split = first[top]
+            then_length = split - at
+            else_length = size - split
+            _open(code, size, split, 1)
+            size += 1
+            _open(code, size, at, 1)
+            size += 1
+            _put(code, at, OP_COND, perception[top - 2], negated[top - 2], then_length + 2)
+            _put(code, split + 1, OP_JUMP, 0, 0, else_length + 1)
+            top -= 2
+            kind[top] = 0
+            first[top] = at
+        else:  # WHILE or IF: a condition, then one body
+            at = first[top]
+            length = size - at
+            c = top - 1
+            if op == _WHILE:
+                _open(code, size, at, 2)
+                _put(code, at, OP_COND, perception[c], negated[c], length + 3)
+                _put(code, at + 1, OP_LOOP, 0, 0, 0)
+                size += 2
+                _put(code, size, OP_JUMP, 0, 0, -(length + 2))
+                size += 1
+                n_while += 1
+            else:
+                _open(code, size, at, 1)
+                _put(code, at, OP_COND, perception[c], negated[c], length + 1)
+                size += 1
+            top = c
+            kind[top] = 0
+            first[top] = at
+    return code[:size], starts[:programs], n_while, n_repeat, True
+
+
+@cache
+def _bound(start: str):
+    t = tables()
+    ops = np.array([max(op, -1) for op in t.rule_ops], np.int64)
+    return t.words, t.table, t.rules, t.start[start], t.end[start], t.end_column, ops
+
+
+def compile_codes(codes: np.ndarray, start: str = "program") -> CompiledProgram | None:
+    """The compiled form of word codes (uint8, `karel_lang.lexer.word_codes`) parsed from
+    `start` (`program`, or `composed` for one or more programs); None when they are not valid
+    (parse their text to get the error). Its `program` is None: no AST is built."""
+    words, table, rules, first, end, end_column, ops = _bound(start)
+    code, starts, n_while, n_repeat, ok = _generate(
+        codes, words, table, rules, first, end, end_column, ops, tables().rule_leaf_index
+    )
+    if not ok:
+        return None
+    code.flags.writeable = False
+    starts.flags.writeable = False
+    return CompiledProgram(None, code, starts, int(n_while), int(n_repeat))
+
+
+def compile_words(words: list[str], start: str = "program") -> CompiledProgram | None:
+    """`compile_codes` of whitespace-separated words (`text.split()`); None when a word is no
+    token or the words are not a valid program."""
+    try:
+        data = bytes(map(word_codes().code_of.__getitem__, words))
+    except KeyError:
+        return None
+    return compile_codes(np.frombuffer(data, np.uint8), start)
+
+
+def compile_ids(ids: np.ndarray, vocab: Vocabulary | str) -> CompiledProgram | None:
+    """The compiled form of one program's token ids (up to the first `<pad>`), as the VAE
+    decodes them and the datasets store them; None when they are not one valid program
+    (`karel_lang.vocab.decode` of them raises the error)."""
+    vocab = get_vocabulary(vocab)
+    array = np.asarray(ids)
+    if array.ndim != 1:
+        return None
+    codes = program_codes(array, vocab)
+    return None if codes is None else compile_codes(codes)
