@@ -9,14 +9,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
-from karel_cli.language import read_program_file, read_text_file
+from karel_cli.language import read_program_file
 from karel_cli.status import EXIT_BAD_INPUT
 from karel_lang.config import parse_seeds
-from karel_lang.errors import KarelSyntaxError, KarelValueError
+from karel_lang.errors import KarelError, KarelSyntaxError, KarelValueError
 from karel_lang.parser import parse_any
-from karel_lang.printer import to_line
 
 __all__ = ["parse_params", "register"]
 
@@ -66,28 +65,75 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _lines(path: str) -> Iterator[tuple[int, str]]:
+    """The numbered lines of `path` (`-` for standard input), read as they arrive.
+
+    Numbered as `str.splitlines` numbers them, and undecodable bytes are reported as
+    `read_program_file` reports them: only the reading is incremental.
+    """
+    if path == "-":
+        # A text stream without a byte buffer (a test's StringIO) is already decoded.
+        handle = getattr(sys.stdin, "buffer", sys.stdin)
+        yield from _numbered(handle, path)
+        return
+    try:
+        handle = open(path, "rb")  # noqa: SIM115 (a generator: closed by the with below)
+    except OSError as error:
+        raise KarelError(f"{path}: cannot read: {error.strerror}") from None
+    with handle:
+        yield from _numbered(handle, path)
+
+
+def _numbered(handle, path: str) -> Iterator[tuple[int, str]]:
+    number = offset = 0
+    for chunk in handle:  # ends at b"\n", which no multi-byte UTF-8 character contains
+        if isinstance(chunk, bytes):
+            try:
+                text = chunk.decode("utf-8")
+            except UnicodeDecodeError as error:
+                raise KarelError(f"{path}: not UTF-8 text (byte {offset + error.start})") from None
+            offset += len(chunk)
+        else:
+            text = chunk
+        for line in text.splitlines():
+            number += 1
+            yield number, line
+
+
 def _eval_batch(evaluator, path: str) -> int:  # evaluator: rl.evaluate.Evaluator
-    """One JSON object per non-blank line: program, mean_return, returns (or error)."""
+    """One JSON object per non-blank line: program, mean_return, returns (or error).
+
+    Each line is written and flushed as soon as its program is evaluated. A program goes from
+    its words to the compiled form without an AST (`from_tokens.compile_words`); only a line
+    that is not a program is parsed, for lark's error message.
+    """
+    from karel_lang.interpreter.compile import compile_program
+    from karel_lang.interpreter.from_tokens import compile_words
+
     status = 0
-    text = read_text_file(path)
-    for number, line in enumerate(text.splitlines(), start=1):
-        source = line.strip()
-        if not source:
+    out = sys.stdout
+    for number, line in _lines(path):
+        words = line.split()
+        if not words:
             continue
-        try:
-            program = parse_any(source, filename=path)
-        except KarelSyntaxError as error:
-            where = f"{path}:{number}:{error.column}"
-            print(json.dumps({"program": source, "error": f"{where}: {error.message}"}))
-            status = EXIT_BAD_INPUT
-            continue
-        result = evaluator.evaluate(program)
-        record = {
-            "program": to_line(program),
-            "mean_return": result.mean_return,
-            "returns": [float(r) for r in result.returns],
-        }
-        print(json.dumps(record))
+        compiled = compile_words(words, "composed")
+        if compiled is None:
+            source = line.strip()
+            try:
+                compiled = compile_program(parse_any(source, filename=path))
+            except KarelSyntaxError as error:
+                where = f"{path}:{number}:{error.column}"
+                out.write(json.dumps({"program": source, "error": f"{where}: {error.message}"}))
+                out.write("\n")
+                out.flush()
+                status = EXIT_BAD_INPUT
+                continue
+        mean, returns = evaluator.returns_of(compiled)
+        # A valid program's words are its tokens: joined by single spaces, its line form.
+        record = {"program": " ".join(words), "mean_return": mean, "returns": returns.tolist()}
+        out.write(json.dumps(record))
+        out.write("\n")
+        out.flush()
     return status
 
 

@@ -29,6 +29,7 @@ from karel_lang.errors import KarelValueError
 from karel_lang.interpreter import (
     BatchResult,
     BoundBatch,
+    CompiledProgram,
     TaskHook,
     Termination,
     WorldBatch,
@@ -217,6 +218,14 @@ class Evaluator:
         number, as `mean_left_to_right` does.
         """
         return self._bound.mean_return(compile_program(program))
+
+    def returns_of(self, compiled: CompiledProgram) -> tuple[float, np.ndarray]:
+        """The mean return and each configuration's return of a compiled program.
+
+        For callers that compile without an AST (`karel_lang.interpreter.from_tokens`): one
+        kernel call on the bound batch, the same figures `evaluate` reports.
+        """
+        return self._bound.mean_return(compiled), self._bound.returns()
 
     def evaluate(self, program: AnyProgram) -> Evaluation:
         """The full record: mean, per-configuration returns, actions, calls, reasons."""

@@ -178,9 +178,6 @@ def _circles() -> list[list[str]]:
     return groups
 
 
-@pytest.mark.xfail(
-    strict=True, reason="karel_lang.grammar <-> parser: opened by the fast-parser change"
-)
 def test_no_import_circles_but_the_documented_lazy_ones() -> None:
     assert _circles() == []
 
