@@ -1,7 +1,8 @@
 """Evaluations per second on the lelis suite, next to the reference implementation's figures.
 
     .venv/bin/python benchmarks/evaluate.py [--repeats 5] [--min-time 0.3] [--random 200] \
-        [--tasks Maze,Harvester] [--json PATH]
+        [--tasks Maze,Harvester] [--sections evaluation,end-to-end] [--reference PATH] \
+        [--json PATH]
 
 One evaluation = one program's mean return over the 16 lelis start states
 (`rl.evaluate.Evaluator.__call__`: one batched interpreter call plus the left-to-right mean),
@@ -25,15 +26,27 @@ is checked on those ratios. (A program's cost depends on the task far more than 
 implementation: `repeat-19` ends after a few calls on StairClimber and runs its 11,856 calls on
 Harvester, so our Harvester row against the reference's StairClimber-like top figure is not a
 like-for-like ratio.)
+
+End to end (section `end-to-end`): program text in, returns out, as `karel eval --batch` does it
+(`karel_cli.tasks.eval_batch`, which streams one JSON line per program, here into /dev/null):
+the --random programs' one-line texts in a file, per task, programs per second (median of
+--repeats). The reference's figure per program is its parse + evaluate: measured per task on
+this machine when --reference names a checkout of lelis-research/prog_policies (see
+`benchmarks/lelis_reference.py`, the same programs and the same 16 start states), else derived
+from issue 4 and issue 10: issue 4's random-program range (190-702 evaluations/s, median 250)
+plus issue 10's ~32 us parse, compared rank for rank as above. Targets: >= 100x the reference
+as the median over the tasks, >= 30x on the task the reference runs fastest.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -41,6 +54,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from karel_cli.tasks import eval_batch
 from karel_lang.interpreter.compile import clear_compile_cache
 from karel_lang.parser import parse
 from karel_lang.printer import to_line
@@ -67,6 +81,10 @@ REFERENCE = {
 }
 REFERENCE_RANDOM_MEDIAN = 250
 TARGET = 100.0
+# Issue 10: the reference's hand-written parser, ~32 us per 40-token program on this machine.
+REFERENCE_PARSE_S = 32e-6
+END_TO_END_TARGET_MEDIAN = 100.0
+END_TO_END_TARGET_CHEAPEST = 30.0
 
 
 def measure(call: Callable[[], int], repeats: int, min_time: float) -> float:
@@ -196,32 +214,156 @@ def print_summary(summary: list[dict[str, object]]) -> None:
         )
 
 
+def end_to_end_rows(
+    tasks: list[str], texts: list[str], repeats: int, reference_checkout: str | None
+) -> list[dict[str, object]]:
+    """Per task: `karel eval --batch`'s programs/s and the reference's parse + evaluate."""
+    suite = None
+    if reference_checkout is not None:
+        from lelis_reference import ReferenceSuite
+
+        suite = ReferenceSuite(reference_checkout)
+    rows = []
+    with tempfile.TemporaryDirectory() as folder, open(os.devnull, "w") as sink:
+        path = os.path.join(folder, "programs.txt")
+        Path(path).write_text("\n".join(texts) + "\n", encoding="utf-8")
+        for task in tasks:
+            evaluator = Evaluator(task, "lelis")
+            eval_batch(evaluator, path, sink)  # loads the compiled kernels
+            seconds = []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                eval_batch(evaluator, path, sink)
+                seconds.append((time.perf_counter() - start) / len(texts))
+            ours = statistics.median(seconds)
+            row: dict[str, object] = {
+                "task": task,
+                "programs_per_s": 1.0 / ours,
+                "us_per_program": ours * 1e6,
+            }
+            if suite is not None:
+                height, width = evaluator.world_batch.shape
+                instances = suite.instances(task, height, width)
+                both, parse = suite.seconds_per_program(texts, instances, max(1, repeats // 2))
+                row.update(
+                    reference_us=both * 1e6,
+                    reference_parse_us=parse * 1e6,
+                    speedup=both / ours,
+                )
+            rows.append(row)
+    return rows
+
+
+def end_to_end_summary(rows: list[dict[str, object]]) -> dict[str, object]:
+    """The median speedup over the tasks and the one on the reference's cheapest task."""
+    ours = sorted(float(r["us_per_program"]) for r in rows)
+    if all("reference_us" in r for r in rows):
+        cheapest = min(rows, key=lambda r: r["reference_us"])
+        summary = {
+            "reference": "measured",
+            "median_speedup": statistics.median(float(r["speedup"]) for r in rows),
+            "cheapest_task": cheapest["task"],
+            "cheapest_speedup": cheapest["speedup"],
+        }
+    else:
+        # Rank for rank: our median task against the reference's median figure, our cheapest
+        # task against its fastest figure (issue 4's random range plus issue 10's parse).
+        high = REFERENCE["random"][1]
+        median_ref = 1.0 / REFERENCE_RANDOM_MEDIAN + REFERENCE_PARSE_S
+        cheapest_ref = 1.0 / high + REFERENCE_PARSE_S
+        summary = {
+            "reference": "derived from issues 4 and 10",
+            "reference_median_us": median_ref * 1e6,
+            "reference_cheapest_us": cheapest_ref * 1e6,
+            "median_speedup": median_ref / (statistics.median(ours) * 1e-6),
+            "cheapest_task": min(rows, key=lambda r: r["us_per_program"])["task"],
+            "cheapest_speedup": cheapest_ref / (ours[0] * 1e-6),
+        }
+    summary["meets_target"] = (
+        summary["median_speedup"] >= END_TO_END_TARGET_MEDIAN
+        and summary["cheapest_speedup"] >= END_TO_END_TARGET_CHEAPEST
+    )
+    return summary
+
+
+def print_end_to_end(rows: list[dict[str, object]], summary: dict[str, object]) -> None:
+    header = f"{'task':<13} {'programs/s':>11} {'us/program':>11}"
+    measured = summary["reference"] == "measured"
+    if measured:
+        header += f" {'reference us':>13} {'(its parse)':>11} {'speedup':>8}"
+    print("end to end: program text in, returns out (karel eval --batch)")
+    print(header)
+    print("-" * len(header))
+    for r in rows:
+        line = f"{r['task']:<13} {r['programs_per_s']:>11,.0f} {r['us_per_program']:>11.1f}"
+        if measured:
+            line += (
+                f" {r['reference_us']:>13,.0f} {r['reference_parse_us']:>11.1f}"
+                f" {r['speedup']:>7.0f}x"
+            )
+        print(line)
+    if not measured:
+        print(
+            f"reference (derived): median {summary['reference_median_us']:,.0f} us, "
+            f"cheapest {summary['reference_cheapest_us']:,.0f} us per program"
+        )
+    print(
+        f"median over tasks {summary['median_speedup']:.0f}x (target "
+        f"{END_TO_END_TARGET_MEDIAN:.0f}x), cheapest task {summary['cheapest_task']} "
+        f"{summary['cheapest_speedup']:.0f}x (target {END_TO_END_TARGET_CHEAPEST:.0f}x): "
+        f"{'met' if summary['meets_target'] else 'NOT met'} ({summary['reference']})"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="measurements per row (median)")
     parser.add_argument("--min-time", type=float, default=0.3, help="seconds per measurement")
     parser.add_argument("--random", type=int, default=200, help="random lelis programs")
     parser.add_argument("--tasks", default=None, help="comma-separated tasks (default: all)")
+    parser.add_argument(
+        "--sections",
+        default="evaluation,end-to-end",
+        help="which tables: evaluation, end-to-end (comma-separated; default both)",
+    )
+    parser.add_argument(
+        "--reference",
+        metavar="PATH",
+        help="a checkout of lelis-research/prog_policies: measure its parse + evaluate",
+    )
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = parser.parse_args(argv)
+    sections = set(args.sections.split(","))
+    if not sections <= {"evaluation", "end-to-end"}:
+        parser.error(f"--sections takes evaluation and/or end-to-end, got {args.sections!r}")
 
     tasks = args.tasks.split(",") if args.tasks else list(task_names("lelis"))
     random_programs = LelisSampler(seed=1).programs(args.random)
     numba.set_num_threads(1)
     rows: list[dict[str, object]] = []
-    for task in tasks:
-        rows.extend(task_rows(task, random_programs, args.repeats, args.min_time))
-    print_table(rows)
-    summary = rank_matched(rows)
-    print()
-    print_summary(summary)
-    worst = min(rows, key=lambda r: r["speedup_vs_max"])
-    print(
-        f"\nrank-matched target {TARGET:.0f}x: "
-        f"{'met' if all(s['meets_target'] for s in summary) else 'NOT met'} for every program; "
-        f"per row against the reference's fastest figure the worst is "
-        f"{worst['speedup_vs_max']:.0f}x ({worst['task']}, {worst['program']})"
-    )
+    summary: list[dict[str, object]] = []
+    if "evaluation" in sections:
+        for task in tasks:
+            rows.extend(task_rows(task, random_programs, args.repeats, args.min_time))
+        print_table(rows)
+        summary = rank_matched(rows)
+        print()
+        print_summary(summary)
+        worst = min(rows, key=lambda r: r["speedup_vs_max"])
+        print(
+            f"\nrank-matched target {TARGET:.0f}x: "
+            f"{'met' if all(s['meets_target'] for s in summary) else 'NOT met'} for every "
+            f"program; per row against the reference's fastest figure the worst is "
+            f"{worst['speedup_vs_max']:.0f}x ({worst['task']}, {worst['program']})"
+        )
+    e2e_rows: list[dict[str, object]] = []
+    e2e_summary: dict[str, object] = {}
+    if "end-to-end" in sections:
+        texts = [to_line(p) for p in random_programs]
+        e2e_rows = end_to_end_rows(tasks, texts, args.repeats, args.reference)
+        e2e_summary = end_to_end_summary(e2e_rows)
+        print()
+        print_end_to_end(e2e_rows, e2e_summary)
     if args.json:
         payload = {
             "command": "benchmarks/evaluate.py " + " ".join(sys.argv[1:] if argv is None else argv),
@@ -236,6 +378,7 @@ def main(argv: list[str] | None = None) -> int:
             "min_time": args.min_time,
             "rows": rows,
             "summary": summary,
+            "end_to_end": {"rows": e2e_rows, "summary": e2e_summary},
         }
         Path(args.json).write_text(json.dumps(payload, indent=2) + "\n")
         print(f"wrote {args.json}")

@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 from collections.abc import Iterator, Sequence
+from typing import TextIO
 
 from karel_cli.language import read_program_file
 from karel_cli.status import EXIT_BAD_INPUT
@@ -17,7 +18,7 @@ from karel_lang.config import parse_seeds
 from karel_lang.errors import KarelError, KarelSyntaxError, KarelValueError
 from karel_lang.parser import parse_any
 
-__all__ = ["parse_params", "register"]
+__all__ = ["eval_batch", "parse_params", "register"]
 
 
 def parse_params(items: Sequence[str] | None) -> dict[str, str]:
@@ -49,7 +50,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         raise KarelValueError("give a program file or --batch FILE (one of them)")
     evaluator = _evaluator(args)
     if args.batch is not None:
-        return _eval_batch(evaluator, args.batch)
+        return eval_batch(evaluator, args.batch)
     result = evaluator.evaluate(read_program_file(args.file))
     if args.json:
         print(json.dumps(result.to_json()))
@@ -100,8 +101,10 @@ def _numbered(handle, path: str) -> Iterator[tuple[int, str]]:
             yield number, line
 
 
-def _eval_batch(evaluator, path: str) -> int:  # evaluator: rl.evaluate.Evaluator
-    """One JSON object per non-blank line: program, mean_return, returns (or error).
+def eval_batch(evaluator, path: str, out: TextIO | None = None) -> int:
+    """`karel eval --batch`: one JSON object per non-blank line of `path` (`-`: standard
+    input) on `out` (default standard output): program, mean_return, returns (or error).
+    `evaluator` is an `rl.evaluate.Evaluator`; the exit status is 1 if a line is no program.
 
     Each line is written and flushed as soon as its program is evaluated. A program goes from
     its words to the compiled form without an AST (`from_tokens.compile_words`); only a line
@@ -111,7 +114,7 @@ def _eval_batch(evaluator, path: str) -> int:  # evaluator: rl.evaluate.Evaluato
     from karel_lang.interpreter.from_tokens import compile_words
 
     status = 0
-    out = sys.stdout
+    out = sys.stdout if out is None else out
     for number, line in _lines(path):
         words = line.split()
         if not words:
