@@ -7,6 +7,13 @@ The corpus is --programs distinct random programs (lelis sampler, fresh programs
 is within 2 tokens of --tokens. Each row times one operation over the whole corpus, --repeats
 times, and reports the median as programs per second and microseconds per program. Sampler
 rows time --programs calls of the sampler. One thread, wall clock (`time.perf_counter`).
+
+Parse rows: `parse` (the fast path: lark's LALR table in a compiled loop, falling back to lark
+on errors only) on the one-line and the indented form, `lark_parse` (lark alone, what `parse`
+was before; the error path) on the one-line form, and the two routes that skip text or ASTs:
+`vocab.decode` of the programs' leaps ids and `from_tokens.compile_words` (words straight to
+the interpreter's code, no AST; its compile cache-free by construction). The table ends with
+the fast path's speedup over lark and the 50,000 programs/s target of issue 10.
 """
 
 from __future__ import annotations
@@ -21,10 +28,14 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from karel_lang.ast import Program
+from karel_lang.interpreter.from_tokens import compile_words
 from karel_lang.metrics import measure
-from karel_lang.parser import parse
+from karel_lang.parser import lark_parse, parse
 from karel_lang.printer import to_indented, to_line, to_tokens
 from karel_lang.samplers import DatasetSampler, LelisSampler
+from karel_lang.vocab import LEAPS, decode, encode
+
+PARSE_TARGET = 50_000  # programs/s at 40 tokens, one core (issue 10)
 
 
 def corpus(n: int, tokens: int, seed: int) -> list[Program]:
@@ -52,6 +63,10 @@ def run(n: int, tokens: int, repeats: int, seed: int) -> dict[str, object]:
     programs = corpus(n, tokens, seed)
     lines = [to_line(p) for p in programs]
     indented = [to_indented(p) for p in programs]
+    words = [line.split() for line in lines]
+    ids = [encode(p, LEAPS) for p in programs]
+    for line, program in zip(lines, programs, strict=True):  # the rows time correct parses
+        assert parse(line) == lark_parse(line) == program
     mean_tokens = statistics.fmean(len(to_tokens(p)) for p in programs)
     dataset = DatasetSampler("hprl", seed=seed)
     lelis = LelisSampler(seed=seed)
@@ -73,6 +88,9 @@ def run(n: int, tokens: int, repeats: int, seed: int) -> dict[str, object]:
     operations: list[tuple[str, Callable[[], None]]] = [
         ("parse (one-line form)", each(parse, lines)),
         ("parse (indented form)", each(parse, indented)),
+        ("lark_parse (one-line form)", each(lark_parse, lines)),
+        ("decode (leaps ids)", each(lambda row: decode(row, LEAPS), ids)),
+        ("compile_words (no AST)", each(compile_words, words)),
         ("print to_line", each(to_line, programs)),
         ("print to_indented", each(to_indented, programs)),
         ("print to_tokens", each(to_tokens, programs)),
@@ -110,8 +128,14 @@ def print_table(result: dict[str, object]) -> None:
         f"median of {result['repeats']} runs (Python {result['python']})"
     )
     print(f"{'operation':32} {'programs/s':>12} {'us/program':>11}")
+    rate = {row["operation"]: row["per_second"] for row in result["rows"]}  # type: ignore[attr-defined]
     for row in result["rows"]:  # type: ignore[attr-defined]
         print(f"{row['operation']:32} {row['per_second']:12,.0f} {row['us_per_program']:11.1f}")
+    fast, lark = rate["parse (one-line form)"], rate["lark_parse (one-line form)"]
+    print(
+        f"parse: fast path {fast / lark:.1f}x lark; {fast:,.0f} programs/s against the "
+        f"{PARSE_TARGET:,} target: {'met' if fast >= PARSE_TARGET else 'NOT met'}"
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -107,11 +107,11 @@ def eval_batch(evaluator, path: str, out: TextIO | None = None) -> int:
     `evaluator` is an `rl.evaluate.Evaluator`; the exit status is 1 if a line is no program.
 
     Each line is written and flushed as soon as its program is evaluated. A program goes from
-    its words to the compiled form without an AST (`from_tokens.compile_words`); only a line
+    its text to the compiled form without an AST (`from_tokens.compile_text`); only a line
     that is not a program is parsed, for lark's error message.
     """
     from karel_lang.interpreter.compile import compile_program
-    from karel_lang.interpreter.from_tokens import compile_words
+    from karel_lang.interpreter.from_tokens import compile_text
 
     status = 0
     out = sys.stdout if out is None else out
@@ -119,7 +119,7 @@ def eval_batch(evaluator, path: str, out: TextIO | None = None) -> int:
         words = line.split()
         if not words:
             continue
-        compiled = compile_words(words, "composed")
+        compiled = compile_text(line, "composed")
         if compiled is None:
             source = line.strip()
             try:

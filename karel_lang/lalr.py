@@ -1,11 +1,11 @@
 """The LALR(1) tables lark builds for karel.lark, run by a compiled loop: the fast parse path.
 
 Lark stays the grammar's source of truth: `tables()` reads the parse table, the rules and the
-start and end states out of lark's own LALR analysis of `grammars/karel.lark`, and `reductions`
-drives exactly that automaton over word codes (`karel_lang.lexer.word_codes`) in a numba loop.
-It only answers "accepted, with these reduction events" or "rejected": on rejection the caller
-parses the text again with lark, which produces the error message, so messages never depend
-on this module.
+start and end states out of lark's own LALR analysis of `grammars/karel.lark`, and
+`karel_lang.fastpath` drives exactly that automaton over word codes
+(`karel_lang.lexer.word_codes`) in a numba loop. The loop only answers "accepted, with these
+reduction events" or "rejected": on rejection the caller parses the text again with lark,
+which produces the error message, so messages never depend on the fast path.
 
 A reduction *event* is what a tree builder needs to know and nothing more. Lark's tree builder
 inlines rules whose name starts with `_` (the helpers behind `stmt+` and `program+`) and
@@ -27,12 +27,18 @@ from lark.parsers.lalr_analysis import Shift
 
 from karel_lang.ast_builder import NODE_OF_RULE, NodeOp, leaf_of_word
 from karel_lang.grammar import COUNT_TERMINAL, analysis_parser, terminals
-from karel_lang.lalr_loop import EMIT, EMIT_CHILDREN, EMIT_COUNT, INLINE, PASS, compiled_drive
 from karel_lang.lexer import word_codes
 
-__all__ = ["END", "LalrTables", "reductions", "tables"]
+__all__ = ["EMIT", "EMIT_CHILDREN", "EMIT_COUNT", "END", "INLINE", "PASS", "LalrTables", "tables"]
 
 END = "$END"
+
+# How a reduction of a rule treats its children's values (column 2 of `LalrTables.rules`).
+INLINE = 0  # a `_` helper: its children's values become its parent's, no event
+PASS = 1  # a `?rule` with one child: the child's value passes through, no event
+EMIT = 2  # an event without argument; the result is one value
+EMIT_CHILDREN = 3  # an event whose argument is the number of values reduced into it
+EMIT_COUNT = 4  # an event whose argument is the repeat count of the word at first + column 3
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -45,7 +51,7 @@ class LalrTables:
     terminals in `terminals()` order, then `$END`, then the nonterminals."""
     rules: np.ndarray
     """int64 (rules, 4): length, the column of the rule's nonterminal, how its reduction
-    treats values (`karel_lang.lalr_loop` INLINE .. EMIT_COUNT), and the COUNT word's offset."""
+    treats values (INLINE .. EMIT_COUNT), and the COUNT word's offset."""
     words: np.ndarray
     """int64 (word codes, 2): each word code's terminal column and repeat count (-1)."""
     start: dict[str, int]
@@ -150,17 +156,3 @@ def tables() -> LalrTables:
         tuple(leaves),
         leaf_index,
     )
-
-
-@cache
-def _bound(start: str):
-    t = tables()
-    return compiled_drive(), t.words, t.table, t.rules, t.start[start], t.end[start], t.end_column
-
-
-def reductions(codes: np.ndarray, start: str) -> np.ndarray | None:
-    """The reduction events of `codes` (uint8 word codes) parsed from `start`, or None when
-    the automaton rejects them (the caller then asks lark for the error)."""
-    kernel, *arguments = _bound(start)
-    events, rejected = kernel(codes, *arguments)
-    return None if rejected >= 0 else events

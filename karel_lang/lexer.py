@@ -4,7 +4,8 @@ Tokens are whitespace-separated words (the LEAPS format) and each word is one te
 `grammars/karel.lark`, matched exactly: its fixed text, or the COUNT pattern (`R=n`). The lark
 parser reads words through `WhitespaceLexer`; the fast path (`karel_lang.lalr`) reads them as
 small integer *word codes*, one per word the grammar accepts, so a lexed program is a byte
-string that the compiled LALR loop can take without any Python objects.
+string that the compiled LALR loop can take without any Python objects; `byte_lexicon` lets
+that loop read ASCII program text itself.
 """
 
 from __future__ import annotations
@@ -15,16 +16,21 @@ from dataclasses import dataclass
 from functools import cache
 
 import lark
+import numpy as np
 
 from karel_lang.grammar import COUNT_TERMINAL, count_of, terminals
 
 __all__ = [
+    "LEXICON_SLOTS",
     "WORD",
+    "ByteLexicon",
     "UnknownWord",
     "WhitespaceLexer",
     "WordCodes",
+    "byte_lexicon",
     "terminal_of_word",
     "word_codes",
+    "word_hash",
 ]
 
 WORD = re.compile(r"\S+")
@@ -108,3 +114,54 @@ def word_codes() -> WordCodes:
     return WordCodes(
         tuple(words), {w: i for i, w in enumerate(words)}, tuple(terminal), tuple(count)
     )
+
+
+# The byte lexicon: an open-addressing table of the words' byte strings, so a compiled loop can
+# look a word up by hashing its bytes (`karel_lang.fastpath`). A power of two well above the
+# number of words keeps probe chains short.
+LEXICON_SLOTS = 256
+
+
+def word_hash(data: bytes) -> int:
+    """The lexicon's hash of a word's bytes (the compiled loop computes the same)."""
+    value = 0
+    for byte in data:
+        value = (value * 31 + byte) & 0xFFFFFFFF
+    return value
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ByteLexicon:
+    """What the compiled lexer needs: whitespace bytes, and the words by the hash of their bytes.
+
+    Only ASCII text is lexed from bytes: a byte >= 128 makes the compiled lexer give up, and
+    the text is then split by Python, whose idea of whitespace includes Unicode's.
+    """
+
+    space: np.ndarray
+    """bool (128,): the ASCII bytes `str.isspace()` (and so `str.split()`) cuts at."""
+    slots: np.ndarray
+    """int64 (LEXICON_SLOTS,): a word code per slot, -1 for an empty slot."""
+    spelled: np.ndarray
+    """uint8 (codes, longest word): each code's word, zero-padded."""
+    lengths: np.ndarray
+    """int64 (codes,): each code's word length in bytes."""
+
+
+@cache
+def byte_lexicon() -> ByteLexicon:
+    codes = word_codes()
+    encoded = [word.encode("ascii") for word in codes.words]  # grammar words are ASCII
+    spelled = np.zeros((len(encoded), max(map(len, encoded))), np.uint8)
+    slots = np.full(LEXICON_SLOTS, -1, np.int64)
+    for code, data in enumerate(encoded):
+        spelled[code, : len(data)] = np.frombuffer(data, np.uint8)
+        slot = word_hash(data) % LEXICON_SLOTS
+        while slots[slot] >= 0:
+            slot = (slot + 1) % LEXICON_SLOTS
+        slots[slot] = code
+    space = np.array([chr(byte).isspace() for byte in range(128)], np.bool_)
+    lengths = np.array([len(data) for data in encoded], np.int64)
+    for array in (space, slots, spelled, lengths):
+        array.flags.writeable = False
+    return ByteLexicon(space, slots, spelled, lengths)

@@ -26,8 +26,8 @@ from karel_lang.ast import ComposedProgram, Program
 from karel_lang.ast_builder import AstBuilder, build_program
 from karel_lang.errors import KarelSyntaxError, KarelValueError
 from karel_lang.grammar import COUNT_TERMINAL, grammar_text, terminals
-from karel_lang.lalr import reductions, tables
-from karel_lang.lexer import WORD, UnknownWord, WhitespaceLexer, terminal_of_word, word_codes
+from karel_lang.lalr import tables
+from karel_lang.lexer import WORD, UnknownWord, WhitespaceLexer, terminal_of_word
 
 __all__ = [
     "lark_parse",
@@ -67,6 +67,21 @@ def _terminal_display(name: str) -> str:
     return name
 
 
+@cache
+def _front_end():
+    # The compiled front end imports numba: load it on the first parse, not on import.
+    from karel_lang import fastpath
+
+    return fastpath
+
+
+def _tree(events: np.ndarray | None) -> Program | ComposedProgram | None:
+    if events is None:
+        return None
+    t = tables()
+    return build_program(events.tolist(), t.rule_ops, t.rule_leaves)
+
+
 def parse_codes(codes: np.ndarray, start: str = "program") -> Program | ComposedProgram | None:
     """The AST of a program given as word codes (uint8, `karel_lang.lexer.word_codes`), parsed
     from `start` (`program` or `composed`); None when the codes are not a valid program.
@@ -74,21 +89,13 @@ def parse_codes(codes: np.ndarray, start: str = "program") -> Program | Composed
     The fast path, without error messages: callers with text use `parse`, which reports the
     error; `karel_lang.vocab.decode` reaches it from token ids without printing text.
     """
-    events = reductions(codes, start)
-    if events is None:
-        return None
-    t = tables()
-    return build_program(events.tolist(), t.rule_ops, t.rule_leaves)
+    return _tree(_front_end().events_of_codes(codes, start))
 
 
 def _fast_parse(text: str, start: str) -> Program | ComposedProgram | None:
-    # str.split() and WORD (`\S+`) cut at the same characters (both use Python's whitespace
-    # test; a test pins it), so the words here are the words lark's lexer reads.
-    try:
-        data = bytes(map(word_codes().code_of.__getitem__, text.split()))
-    except KeyError:  # a word that is no terminal: lark reports it
-        return None
-    return parse_codes(np.frombuffer(data, np.uint8), start)
+    """The fast path on text (its words as `str.split()` cuts them, which is how lark's lexer
+    cuts them too: a test pins it); None when lark must answer."""
+    return _tree(_front_end().events_of_text(text, start))
 
 
 def _line_col(text: str, position: int) -> tuple[int, int]:

@@ -2,7 +2,7 @@
 
 The VAE decodes token ids, the datasets store them and `karel eval --batch` reads words; none
 of them needs AST objects to evaluate a program. Here the grammar's LALR loop
-(`karel_lang.lalr_loop.drive`, lark's table of karel.lark) and a code generator run in one
+(`karel_lang.fastpath.drive`, lark's table of karel.lark) and a code generator run in one
 compiled call: the generator replays the loop's reduction events on a stack of code
 fragments, in the layouts of `compile.py` (its docstring has the table), and the result is a
 `CompiledProgram` without a source AST. A differential test
@@ -22,6 +22,8 @@ import numba
 import numpy as np
 
 from karel_lang.ast_builder import NodeOp
+from karel_lang.fastpath import NOT_ASCII, lexicon_arrays, split_bytes, split_words
+from karel_lang.fastpath import drive as _drive
 from karel_lang.interpreter.compile import (
     OP_ACT,
     OP_COND,
@@ -33,13 +35,9 @@ from karel_lang.interpreter.compile import (
     CompiledProgram,
 )
 from karel_lang.lalr import tables
-from karel_lang.lalr_loop import compiled_drive
-from karel_lang.lexer import word_codes
 from karel_lang.vocab import Vocabulary, get_vocabulary, program_codes
 
-__all__ = ["compile_codes", "compile_ids", "compile_words"]
-
-_drive = compiled_drive()
+__all__ = ["compile_codes", "compile_ids", "compile_text", "compile_words"]
 
 # NodeOp values as module constants, which numba folds into the compiled code.
 _ACTION = NodeOp.ACTION
@@ -73,12 +71,31 @@ def _put(code, row, op, a, b, jump):
 def _generate(codes, words, table, rules, start, end, end_column, ops, leaf):
     """(code, starts, n_while, n_repeat, ok) for word codes parsed from `start`."""
     events, rejected = _drive(codes, words, table, rules, start, end, end_column)
-    n = codes.shape[0]
+    return _emit(events, codes.shape[0], rejected < 0, ops, leaf)
+
+
+@numba.njit(cache=True)
+def _generate_text(
+    data, space, slots, spelled, lengths, words, table, rules, start, end, column, ops, leaf
+):
+    """`_generate` of ASCII program bytes; ok is False for invalid text, and n_while is -1
+    when the bytes are not ASCII (split them in Python then)."""
+    codes = np.empty(data.shape[0] // 2 + 1, np.uint8)  # words are separated by a byte
+    count = split_bytes(data, space, slots, spelled, lengths, codes)
+    if count < 0:
+        code, starts, _, _, _ = _emit(codes[:0].astype(np.int64), 0, False, ops, leaf)
+        return code, starts, -1 if count == NOT_ASCII else 0, 0, False
+    return _generate(codes[:count], words, table, rules, start, end, column, ops, leaf)
+
+
+@numba.njit(cache=True)
+def _emit(events, n, accepted, ops, leaf):
+    """Replay the reduction events of an n-word program into its code (see the docstring)."""
     # Each instruction stands for at least one word (ACT) or wraps a body with at least as
     # many words as it adds (see compile.py's layouts), so n + 1 rows always suffice.
     code = np.zeros((n + 1, 4), np.int32)
     starts = np.zeros(n + 1, np.int64)
-    if rejected >= 0:
+    if not accepted:
         return code[:0], starts[:0], 0, 0, False
     # The value stack: a fragment's first row (kind 0), or a condition (kind 1: a, b).
     kind = np.empty(n + 1, np.int64)
@@ -175,29 +192,39 @@ def _bound(start: str):
     return t.words, t.table, t.rules, t.start[start], t.end[start], t.end_column, ops
 
 
-def compile_codes(codes: np.ndarray, start: str = "program") -> CompiledProgram | None:
-    """The compiled form of word codes (uint8, `karel_lang.lexer.word_codes`) parsed from
-    `start` (`program`, or `composed` for one or more programs); None when they are not valid
-    (parse their text to get the error). Its `program` is None: no AST is built."""
-    words, table, rules, first, end, end_column, ops = _bound(start)
-    code, starts, n_while, n_repeat, ok = _generate(
-        codes, words, table, rules, first, end, end_column, ops, tables().rule_leaf_index
-    )
-    if not ok:
-        return None
+def _compiled(code, starts, n_while, n_repeat) -> CompiledProgram:
     code.flags.writeable = False
     starts.flags.writeable = False
     return CompiledProgram(None, code, starts, int(n_while), int(n_repeat))
 
 
+def compile_codes(codes: np.ndarray, start: str = "program") -> CompiledProgram | None:
+    """The compiled form of word codes (uint8, `karel_lang.lexer.word_codes`) parsed from
+    `start` (`program`, or `composed` for one or more programs); None when they are not valid
+    (parse their text to get the error). Its `program` is None: no AST is built."""
+    code, starts, n_while, n_repeat, ok = _generate(codes, *_bound(start), tables().rule_leaf_index)
+    return _compiled(code, starts, n_while, n_repeat) if ok else None
+
+
+def compile_text(text: str, start: str = "program") -> CompiledProgram | None:
+    """`compile_codes` of program text; None when it is not a valid program (parse it for
+    the error message)."""
+    data = np.frombuffer(text.encode("utf-8"), np.uint8)
+    code, starts, n_while, n_repeat, ok = _generate_text(
+        data, *lexicon_arrays(), *_bound(start), tables().rule_leaf_index
+    )
+    if ok:
+        return _compiled(code, starts, n_while, n_repeat)
+    if n_while == -1:  # non-ASCII bytes: Unicode whitespace may separate words
+        codes = split_words(text)
+        return None if codes is None else compile_codes(codes, start)
+    return None
+
+
 def compile_words(words: list[str], start: str = "program") -> CompiledProgram | None:
     """`compile_codes` of whitespace-separated words (`text.split()`); None when a word is no
     token or the words are not a valid program."""
-    try:
-        data = bytes(map(word_codes().code_of.__getitem__, words))
-    except KeyError:
-        return None
-    return compile_codes(np.frombuffer(data, np.uint8), start)
+    return compile_text(" ".join(words), start)
 
 
 def compile_ids(ids: np.ndarray, vocab: Vocabulary | str) -> CompiledProgram | None:

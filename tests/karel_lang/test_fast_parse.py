@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from karel_lang import testing as kst
 from karel_lang.ast import ComposedProgram, Program
 from karel_lang.errors import KarelSyntaxError, VocabularyError
+from karel_lang.fastpath import events_of_codes, events_of_text, split_words
 from karel_lang.lexer import WORD, word_codes
 from karel_lang.parser import lark_parse, parse, parse_any, parse_codes, parse_composed
 from karel_lang.printer import to_indented, to_line
@@ -224,3 +225,33 @@ def test_decode_matches_the_text_path_on_mutated_ids(pair, data: st.DataObject) 
         at = data.draw(st.integers(0, len(ids) - 1))
         ids[at] = data.draw(st.integers(-1, vocab.size))
     assert _decode_outcome(ids, vocab) == _decode_through_text(ids, vocab)
+
+
+_SEPARATORS = st.text(
+    alphabet=st.sampled_from([" ", "\t", "\n", "\r", "\x0b", "\x0c", "\x1c", "\x1f", "\u00a0"]),
+    min_size=1,
+    max_size=3,
+)
+
+
+@given(
+    st.lists(st.sampled_from([*_WORDS, "DEFx", "r(", "R=5", "\x00", "é", "~"]), max_size=20),
+    st.lists(_SEPARATORS, min_size=21, max_size=21),
+    st.sampled_from(["program", "composed"]),
+)
+def test_the_byte_lexer_reads_words_as_str_split(words, separators, start) -> None:
+    # Text lexed by the compiled loop (ASCII) or, past a non-ASCII byte, by str.split: the
+    # events are those of the codes str.split gives, or None exactly when a word is no token.
+    text = separators[0] + "".join(w + s for w, s in zip(words, separators[1:], strict=False))
+    codes = split_words(text)
+    expected = None if codes is None else events_of_codes(codes, start)
+    events = events_of_text(text, start)
+    assert (events is None) == (expected is None)
+    if events is not None:
+        assert events.tolist() == expected.tolist()
+
+
+def test_a_program_parses_from_text_with_any_whitespace() -> None:
+    program = parse("DEF run m( move m)")
+    for space in [c for c in map(chr, range(0x3000 + 1)) if c.isspace()]:
+        assert parse(space.join(["DEF", "run", "m(", "move", "m)"])) == program
