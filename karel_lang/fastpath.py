@@ -30,6 +30,7 @@ __all__ = [
     "drive",
     "events_of_codes",
     "events_of_text",
+    "ids_to_codes",
     "lexicon_arrays",
     "split_bytes",
     "split_words",
@@ -82,6 +83,22 @@ def split_bytes(data, space, slots, spelled, lengths, out):
         out[count] = code
         count += 1
     return count
+
+
+@numba.njit(cache=True)
+def ids_to_codes(ids, id_codes, pad):
+    """The word codes of the ids before the first `pad` (`id_codes[id]` each), or an empty
+    array and False when one of them is outside `id_codes`."""
+    out = np.empty(ids.shape[0], np.uint8)
+    count = 0
+    for index in ids:
+        if index == pad:
+            break
+        if index < 0 or index >= id_codes.shape[0]:
+            return out[:0], False
+        out[count] = id_codes[index]
+        count += 1
+    return out[:count], True
 
 
 @numba.njit(cache=True)
@@ -186,7 +203,8 @@ def events_of_codes(codes: np.ndarray, start: str) -> np.ndarray | None:
 
 def events_of_text(text: str, start: str) -> np.ndarray | None:
     """The reduction events of program text parsed from `start`; None if it is no program."""
-    data = text.encode("utf-8")
+    # Lone surrogates encode too (as non-ASCII bytes, which hand the text to str.split).
+    data = text.encode("utf-8", "surrogatepass")
     status, events = _text_events(
         np.frombuffer(data, np.uint8), *lexicon_arrays(), *_arguments(start)
     )

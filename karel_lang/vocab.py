@@ -214,6 +214,7 @@ def word_codes_of(vocab: Vocabulary) -> np.ndarray:
     table = np.full(vocab.size, 255, np.uint8)
     for index, token in enumerate(vocab.tokens[: vocab.pad_id]):
         table[index] = codes[token]
+    table.flags.writeable = False
     return table
 
 
@@ -222,11 +223,11 @@ def program_codes(ids: np.ndarray, vocab: Vocabulary) -> np.ndarray | None:
     when one of them is outside the vocabulary."""
     if ids.dtype.kind not in "iu":  # an empty float array, say: the text path handles it
         return None
-    pads = np.flatnonzero(ids == vocab.pad_id)
-    prefix = ids[: pads[0]] if pads.size else ids
-    if prefix.size and (prefix.min() < 0 or prefix.max() >= vocab.size):
-        return None
-    return word_codes_of(vocab)[prefix]
+    # The compiled front end imports numba: loaded here on first use, as the parser does.
+    from karel_lang.fastpath import ids_to_codes
+
+    codes, inside = ids_to_codes(ids, word_codes_of(vocab), vocab.pad_id)
+    return codes if inside else None
 
 
 def decode(ids: Sequence[int] | np.ndarray, vocab: Vocabulary | str) -> Program:

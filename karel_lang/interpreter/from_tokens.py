@@ -209,7 +209,7 @@ def compile_codes(codes: np.ndarray, start: str = "program") -> CompiledProgram 
 def compile_text(text: str, start: str = "program") -> CompiledProgram | None:
     """`compile_codes` of program text; None when it is not a valid program (parse it for
     the error message)."""
-    data = np.frombuffer(text.encode("utf-8"), np.uint8)
+    data = np.frombuffer(text.encode("utf-8", "surrogatepass"), np.uint8)
     code, starts, n_while, n_repeat, ok = _generate_text(
         data, *lexicon_arrays(), *_bound(start), tables().rule_leaf_index
     )

@@ -20,6 +20,7 @@ from karel_lang import testing as kst
 from karel_lang.ast import ComposedProgram, Program
 from karel_lang.errors import KarelSyntaxError, VocabularyError
 from karel_lang.fastpath import events_of_codes, events_of_text, split_words
+from karel_lang.interpreter.from_tokens import compile_text
 from karel_lang.lexer import WORD, word_codes
 from karel_lang.parser import lark_parse, parse, parse_any, parse_codes, parse_composed
 from karel_lang.printer import to_indented, to_line
@@ -255,3 +256,8 @@ def test_a_program_parses_from_text_with_any_whitespace() -> None:
     program = parse("DEF run m( move m)")
     for space in [c for c in map(chr, range(0x3000 + 1)) if c.isspace()]:
         assert parse(space.join(["DEF", "run", "m(", "move", "m)"])) == program
+
+
+def test_text_with_lone_surrogates_reaches_lark() -> None:
+    _assert_same("DEF run m( \udc80 m)")
+    assert compile_text("\udc80 DEF", "composed") is None
