@@ -104,7 +104,8 @@ def _numbered(handle, path: str) -> Iterator[tuple[int, str]]:
 def eval_batch(evaluator, path: str, out: TextIO | None = None) -> int:
     """`karel eval --batch`: one JSON object per non-blank line of `path` (`-`: standard
     input) on `out` (default standard output): program, mean_return, returns (or error).
-    `evaluator` is an `rl.evaluate.Evaluator`; the exit status is 1 if a line is no program.
+    `evaluator` is an `rl.evaluate.Evaluator`; the exit status is EXIT_BAD_INPUT if a line is
+    no program.
 
     Each line is written and flushed as soon as its program is evaluated. A program goes from
     its text to the compiled form without an AST (`from_tokens.compile_text`); only a line
