@@ -6,7 +6,9 @@
 The corpus is --programs distinct random programs (lelis sampler, fresh programs) whose length
 is within 2 tokens of --tokens. Each row times one operation over the whole corpus, --repeats
 times, and reports the median as programs per second and microseconds per program. Sampler
-rows time --programs calls of the sampler. One thread, wall clock (`time.perf_counter`).
+rows time --programs calls of the sampler. One thread, wall clock (`time.perf_counter`), or
+with `--clock cpu` the process's CPU time (`time.process_time`), which on a shared machine
+leaves out the time other jobs hold the core.
 
 Parse rows: `parse` (the fast path: lark's LALR table in a compiled loop, falling back to lark
 on errors only) on the one-line and the indented form, `lark_parse` (lark alone, what `parse`
@@ -49,17 +51,21 @@ def corpus(n: int, tokens: int, seed: int) -> list[Program]:
     return list(seen.values())
 
 
-def timed(operation: Callable[[], object], repeats: int) -> float:
-    """Median wall-clock seconds of `operation()` over `repeats` runs."""
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
+
+
+def timed(operation: Callable[[], object], repeats: int, clock: str = "wall") -> float:
+    """Median seconds of `operation()` over `repeats` runs, on `clock` (wall or cpu)."""
+    now = CLOCKS[clock]
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = now()
         operation()
-        times.append(time.perf_counter() - start)
+        times.append(now() - start)
     return statistics.median(times)
 
 
-def run(n: int, tokens: int, repeats: int, seed: int) -> dict[str, object]:
+def run(n: int, tokens: int, repeats: int, seed: int, clock: str = "wall") -> dict[str, object]:
     programs = corpus(n, tokens, seed)
     lines = [to_line(p) for p in programs]
     indented = [to_indented(p) for p in programs]
@@ -102,7 +108,7 @@ def run(n: int, tokens: int, repeats: int, seed: int) -> dict[str, object]:
     ]
     rows = []
     for name, operation in operations:
-        seconds = timed(operation, repeats)
+        seconds = timed(operation, repeats, clock)
         rows.append(
             {
                 "operation": name,
@@ -114,6 +120,7 @@ def run(n: int, tokens: int, repeats: int, seed: int) -> dict[str, object]:
         "programs": n,
         "mean_tokens": mean_tokens,
         "repeats": repeats,
+        "clock": clock,
         "seed": seed,
         "python": sys.version.split()[0],
         "machine": platform.platform(),
@@ -125,7 +132,7 @@ def run(n: int, tokens: int, repeats: int, seed: int) -> dict[str, object]:
 def print_table(result: dict[str, object]) -> None:
     print(
         f"{result['programs']} programs, {result['mean_tokens']:.1f} tokens on average, "
-        f"median of {result['repeats']} runs (Python {result['python']})"
+        f"median of {result['repeats']} runs, {result['clock']} clock (Python {result['python']})"
     )
     print(f"{'operation':32} {'programs/s':>12} {'us/program':>11}")
     rate = {row["operation"]: row["per_second"] for row in result["rows"]}  # type: ignore[attr-defined]
@@ -144,9 +151,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--tokens", type=int, default=40, help="program length (default 40)")
     parser.add_argument("--repeats", type=int, default=5, help="runs per row (default 5)")
     parser.add_argument("--seed", type=int, default=0, help="corpus and sampler seed")
+    parser.add_argument(
+        "--clock", choices=sorted(CLOCKS), default="wall", help="wall (default) or cpu time"
+    )
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write the result here")
     args = parser.parse_args(argv)
-    result = run(args.programs, args.tokens, args.repeats, args.seed)
+    result = run(args.programs, args.tokens, args.repeats, args.seed, args.clock)
     print_table(result)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
