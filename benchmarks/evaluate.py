@@ -371,6 +371,8 @@ def main(argv: list[str] | None = None) -> int:
                 "platform": platform.platform(),
                 "python": platform.python_version(),
                 "numba": numba.__version__,
+                # Other jobs on the machine slow both sides of every ratio; say how many.
+                "load_average": list(os.getloadavg()),
             },
             "programs": {name: f"DEF run m( {body} m)" for name, body in PROGRAMS.items()},
             "random_programs": [to_line(p) for p in random_programs[:5]],

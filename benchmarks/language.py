@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import sys
@@ -125,6 +126,8 @@ def run(n: int, tokens: int, repeats: int, seed: int, clock: str = "wall") -> di
         "python": sys.version.split()[0],
         "machine": platform.platform(),
         "processor": platform.processor() or platform.machine(),
+        # Other jobs on the machine slow every row; say how many there were.
+        "load_average": list(os.getloadavg()),
         "rows": rows,
     }
 
