@@ -5,12 +5,14 @@ Two builders share the rule → node correspondence written here:
 - `AstBuilder`, lark's transformer (one method per rule, called at each LALR reduction of the
   lark parser, so the error path and the reference parse build the tree this way);
 - `build_program`, which replays the reduction *events* of the fast path
-  (`karel_lang.lalr.Reductions`) on a value stack: the same nodes, without lark's tokens and
-  trees. `NODE_OF_RULE` names the node kind each rule builds, so the table-driven paths (this
-  one and `karel_lang.interpreter.from_tokens`) dispatch on small integers.
+  (`karel_lang.fastpath`; their format is in `karel_lang.lalr`) on a value stack: the same
+  nodes, without lark's tokens and trees. `NODE_OF_RULE` names the node kind each rule
+  builds, so the table-driven paths (this one and `karel_lang.interpreter.from_tokens`)
+  dispatch on small integers.
 
-Action and perception leaves are value objects (frozen, compared by value), so the fast
-builder reuses one instance per kind instead of constructing equal ones again.
+Action and perception leaves, and negated perceptions, are value objects (frozen, compared by
+value), so the fast builder reuses one instance per kind instead of constructing equal ones
+again.
 """
 
 from __future__ import annotations
@@ -132,7 +134,7 @@ def leaf_of_word(op: int, word: str) -> Action | Perception:
 def build_program(
     events: Sequence[int], ops: Sequence[int], leaves: Sequence[object]
 ) -> Program | ComposedProgram:
-    """Replay reduction events into the AST (see `karel_lang.lalr.Reductions.events`).
+    """Replay reduction events into the AST (their format: `karel_lang.lalr`'s docstring).
 
     `events` is a flat list: a rule index, followed by its argument for the rules that take
     one (a body's statement count, a REPEAT's count, a composed program's program count).
