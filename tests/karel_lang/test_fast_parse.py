@@ -31,14 +31,18 @@ from karel_lang.vocab import HPRL, LEAPS, decode, encode, program_codes
 _WORDS = [*word_codes().words, "R=20", "R=07", "run(", "Move"]
 
 
+_FILE = "prog.karel"
+
+
 def _outcome(function, text: str, start: str) -> object:
-    """The AST, or the error as everything a caller can see of it."""
+    """The AST, or the error as everything a caller can see of it (file name included)."""
     try:
-        return function(text, start)
+        return function(text, start, _FILE)
     except KarelSyntaxError as error:
         return (
             "error",
             str(error),
+            error.filename,
             error.line,
             error.column,
             error.token,
@@ -47,8 +51,8 @@ def _outcome(function, text: str, start: str) -> object:
         )
 
 
-def _ours(text: str, start: str) -> object:
-    return {"program": parse, "composed": parse_composed}[start](text)
+def _ours(text: str, start: str, filename: str) -> object:
+    return {"program": parse, "composed": parse_composed}[start](text, filename=filename)
 
 
 def _fast(text: str, start: str) -> object:
