@@ -316,9 +316,9 @@ def test_huge_worlds_are_refused_before_the_loop_detector_allocates() -> None:
     world = World(np.zeros((2000, 2000), bool), np.zeros((2000, 2000), np.int16), 1, 1, 1)
     program = parse("DEF run m( WHILE c( frontIsClear c) w( move w) m)")
     semantics = Semantics.preset("lelis")
-    with pytest.raises(KarelValueError, match="repeat detector could need 74.5 GiB"):
+    with pytest.raises(KarelValueError, match=r"repeat detector could need 74\.5 GiB"):
         run(program, world, semantics)
-    with pytest.raises(KarelValueError, match="a trace of .* would need"):
+    with pytest.raises(KarelValueError, match=r"a trace of .* would need"):
         run(program, world, semantics.replace(loop_detector=False, max_calls=20), trace=True)
     # Without the detector the same world runs, in memory proportional to the world.
     result = run(program, world, semantics.replace(loop_detector=False))
