@@ -12,6 +12,7 @@ from __future__ import annotations
 import difflib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cache
 from types import MappingProxyType
 
 import numpy as np
@@ -19,7 +20,8 @@ import numpy as np
 from karel_lang.ast import Program
 from karel_lang.errors import KarelSyntaxError, VocabularyError
 from karel_lang.grammar import COUNT_TERMINAL, terminals
-from karel_lang.parser import parse
+from karel_lang.lexer import word_codes
+from karel_lang.parser import parse, parse_codes
 from karel_lang.printer import to_tokens
 
 __all__ = [
@@ -204,11 +206,36 @@ def _ids_text(ids: Sequence[int] | np.ndarray, vocab: Vocabulary) -> str:
     return " ".join(words)
 
 
+@cache
+def word_codes_of(vocab: Vocabulary) -> np.ndarray:
+    """uint8 (size,): each id's word code (`karel_lang.lexer.word_codes`); `<pad>` has none
+    and maps to 255, which no word has."""
+    codes = word_codes().code_of
+    table = np.full(vocab.size, 255, np.uint8)
+    for index, token in enumerate(vocab.tokens[: vocab.pad_id]):
+        table[index] = codes[token]
+    table.flags.writeable = False
+    return table
+
+
+def program_codes(ids: np.ndarray, vocab: Vocabulary) -> np.ndarray | None:
+    """The word codes of the ids before the first `<pad>` of a 1-D integer id array, or None
+    when one of them is outside the vocabulary."""
+    if ids.dtype.kind not in "iu":  # an empty float array, say: the text path handles it
+        return None
+    # The compiled front end imports numba: loaded here on first use, as the parser does.
+    from karel_lang.fastpath import ids_to_codes
+
+    codes, inside = ids_to_codes(ids, word_codes_of(vocab), vocab.pad_id)
+    return codes if inside else None
+
+
 def decode(ids: Sequence[int] | np.ndarray, vocab: Vocabulary | str) -> Program:
     """The program that `ids` spell, up to the first `<pad>`.
 
     Raises KarelSyntaxError if the tokens are not exactly one valid program, VocabularyError
-    for an id outside the vocabulary.
+    for an id outside the vocabulary. Valid ids go straight to the parser's table-driven path
+    (no text); anything else is spelled out and parsed as text, which raises the error.
     """
     vocab = get_vocabulary(vocab)
     array = np.asarray(ids)
@@ -217,6 +244,11 @@ def decode(ids: Sequence[int] | np.ndarray, vocab: Vocabulary | str) -> Program:
             f"decode() takes a 1-D sequence of integer ids, got an array of shape {array.shape} "
             f"and dtype {array.dtype}; use decode_batch for 2-D arrays"
         )
+    codes = program_codes(array, vocab)
+    if codes is not None:
+        program = parse_codes(codes)
+        if program is not None:
+            return program  # type: ignore[return-value]
     text = _ids_text(array, vocab)
     try:
         return parse(text)
