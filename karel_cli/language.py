@@ -9,6 +9,7 @@ from pathlib import Path
 from karel_cli.status import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_OK
 from karel_lang.errors import KarelError, KarelSyntaxError
 from karel_lang.fileio import atomic_write_text
+from karel_lang.lexer import blank_comments
 from karel_lang.parser import parse_any
 from karel_lang.printer import to_indented, to_line
 
@@ -69,7 +70,12 @@ def _cmd_fmt(args: argparse.Namespace) -> int:
         text = to_line(program) + "\n" if args.style == "line" else to_indented(program)
         if not (args.check or args.write):
             sys.stdout.write(text)
-        elif read_text_file(path) != text:
+        elif (original := read_text_file(path)) != text:
+            if blank_comments(original) != original:
+                raise KarelError(
+                    f"{path} has comments, which the printer does not keep (they are not part "
+                    "of the program): --check and --write leave such files alone"
+                )
             unformatted.append(path)
             if args.write:
                 atomic_write_text(Path(path), text)
@@ -99,7 +105,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="pretty-print programs, or check or rewrite their layout",
         description="Print the program in each FILE in the canonical one-line form or "
         "indented; with --check, list the files not in that form (exit status 1 if any); "
-        "with --write, rewrite them in place (atomically).",
+        "with --write, rewrite them in place (atomically). Comments (# to the end of the line) "
+        "are not part of the program: the printed form has none, and --check/--write refuse "
+        "files that have some.",
     )
     parser.add_argument("files", nargs="+", metavar="FILE", help="program files ('-' = stdin)")
     parser.add_argument(

@@ -21,12 +21,14 @@ import numpy as np
 from karel_lang.grammar import COUNT_TERMINAL, count_of, terminals
 
 __all__ = [
+    "COMMENT",
     "LEXICON_SLOTS",
     "WORD",
     "ByteLexicon",
     "UnknownWord",
     "WhitespaceLexer",
     "WordCodes",
+    "blank_comments",
     "byte_lexicon",
     "terminal_of_word",
     "word_codes",
@@ -35,6 +37,18 @@ __all__ = [
 
 WORD = re.compile(r"\S+")
 """One token: a maximal run of non-whitespace characters."""
+
+COMMENT = re.compile(r"#[^\n]*")
+"""A comment: `#` to the end of its line (as in `.kworld` files); not part of the program."""
+
+
+def blank_comments(text: str) -> str:
+    """`text` with every comment replaced by as many spaces, so that what remains lexes as
+    the program alone and every position (line, column) stays where it was."""
+    if "#" not in text:
+        return text
+    return COMMENT.sub(lambda match: " " * len(match.group()), text)
+
 
 # The repeat counts the COUNT terminal can spell are looked up by trying every `R=n` up to this
 # bound; the word-code table holds exactly the ones the grammar's pattern accepts.

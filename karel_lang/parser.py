@@ -27,7 +27,7 @@ from karel_lang.ast_builder import AstBuilder, build_program
 from karel_lang.errors import KarelSyntaxError, KarelValueError
 from karel_lang.grammar import COUNT_TERMINAL, grammar_text, terminals
 from karel_lang.lalr import tables
-from karel_lang.lexer import WORD, UnknownWord, WhitespaceLexer, terminal_of_word
+from karel_lang.lexer import WORD, UnknownWord, WhitespaceLexer, blank_comments, terminal_of_word
 
 __all__ = [
     "lark_parse",
@@ -163,7 +163,7 @@ def _error(
 def _expected_before(text: str, position: int, start: str) -> set[str]:
     """The terminals the parser accepts after the words that precede `position`."""
     interactive = lark_parser().parse_interactive("", start=start)
-    for match in WORD.finditer(text, 0, position):
+    for match in WORD.finditer(blank_comments(text), 0, position):
         name = terminal_of_word(match.group())
         assert name is not None
         interactive.feed_token(lark.Token(name, match.group()))
@@ -173,7 +173,7 @@ def _expected_before(text: str, position: int, start: str) -> set[str]:
 def _parse(text: str, start: str, filename: str | None) -> object:
     if not isinstance(text, str):
         raise KarelValueError(f"parse() takes program text (str), got {type(text).__name__}")
-    tree = _fast_parse(text, start)
+    tree = _fast_parse(blank_comments(text), start)
     if tree is not None:
         return tree
     return lark_parse(text, start, filename)
@@ -183,7 +183,8 @@ def lark_parse(text: str, start: str = "program", filename: str | None = None) -
     """Parse with lark alone (the reference the fast path is tested against; every error is
     raised from here)."""
     try:
-        return lark_parser().parse(text, start=start)
+        # Comments become spaces for the parser; errors quote the text as written.
+        return lark_parser().parse(blank_comments(text), start=start)
     except UnknownWord as unknown:
         expected = _expected_before(text, unknown.position, start)
         note = f"unknown token {_shown_word(unknown.word)}; "
@@ -191,7 +192,7 @@ def lark_parse(text: str, start: str = "program", filename: str | None = None) -
     except UnexpectedToken as unexpected:
         token = unexpected.token
         at_end = token.type == _END
-        position = len(text.rstrip()) if at_end else token.start_pos
+        position = len(blank_comments(text).rstrip()) if at_end else token.start_pos
         expected = set(unexpected.interactive_parser.accepts())
         if not expected:
             # LALR may reduce on the lookahead before it fails (`m)` then `DEF`, which only the
@@ -224,5 +225,5 @@ def parse_any(text: str, *, filename: str | None = None) -> Program | ComposedPr
 
 
 def token_words(text: str) -> list[str]:
-    """The whitespace-separated words of a program text."""
-    return WORD.findall(text)
+    """The whitespace-separated words of a program text (comments left out)."""
+    return WORD.findall(blank_comments(text))

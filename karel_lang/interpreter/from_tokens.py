@@ -35,6 +35,7 @@ from karel_lang.interpreter.compile import (
     CompiledProgram,
 )
 from karel_lang.lalr import tables
+from karel_lang.lexer import blank_comments
 from karel_lang.vocab import Vocabulary, get_vocabulary, program_codes
 
 __all__ = ["compile_codes", "compile_ids", "compile_text", "compile_words"]
@@ -209,6 +210,7 @@ def compile_codes(codes: np.ndarray, start: str = "program") -> CompiledProgram 
 def compile_text(text: str, start: str = "program") -> CompiledProgram | None:
     """`compile_codes` of program text; None when it is not a valid program (parse it for
     the error message)."""
+    text = blank_comments(text)
     data = np.frombuffer(text.encode("utf-8", "surrogatepass"), np.uint8)
     code, starts, n_while, n_repeat, ok = _generate_text(
         data, *lexicon_arrays(), *_bound(start), tables().rule_leaf_index

@@ -131,3 +131,15 @@ def test_output_paths_that_cannot_be_written_are_one_line_errors(tmp_path: Path,
 def test_writing_to_a_device_writes_through_it(capfd) -> None:
     assert main(["world", "random", "-o", "/dev/stdout"]) == EXIT_OK
     assert "*" in capfd.readouterr().out
+
+
+def test_fmt_check_and_write_leave_files_with_comments_alone(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "commented.karel"
+    text = "DEF run m(   move  # forward\n m)\n"
+    path.write_text(text)
+    assert main(["fmt", str(path)]) == EXIT_OK
+    assert "#" not in capsys.readouterr().out
+    for flag in ("--check", "--write"):
+        assert main(["fmt", flag, str(path)]) == EXIT_BAD_INPUT
+        assert "has comments" in capsys.readouterr().err
+    assert path.read_text() == text

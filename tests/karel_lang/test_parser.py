@@ -344,3 +344,23 @@ def test_fuzz_generated_programs_in_sequence_parse_as_composed(text: str) -> Non
     composed = parse_composed(text)
     assert to_tokens(composed) == text.split()
     assert parse_composed(to_indented(composed)) == composed
+
+
+def test_comments_are_skipped_and_positions_kept() -> None:
+    from karel_lang.interpreter import compile_program
+    from karel_lang.interpreter.from_tokens import compile_text
+    from karel_lang.parser import lark_parse, token_words
+
+    text = "# a program\nDEF run m( # the body\n  move # one step\n  turnLeft m) # done\n"
+    plain = parse("DEF run m( move turnLeft m)")
+    assert parse(text) == plain == lark_parse(text)
+    assert token_words(text) == ["DEF", "run", "m(", "move", "turnLeft", "m)"]
+    assert compile_text(text).code.tolist() == compile_program(plain).code.tolist()
+    with pytest.raises(KarelSyntaxError) as caught:
+        parse("DEF run m( # open\n  move w) # x\n")
+    error = caught.value
+    assert (error.line, error.column, error.token) == (2, 8, "w)")
+    assert "move w) # x" in error.context  # the text as written
+    with pytest.raises(KarelSyntaxError) as caught:
+        parse("DEF run m( move # never closed")
+    assert (caught.value.line, caught.value.column, caught.value.token) == (1, 16, None)
