@@ -10,6 +10,7 @@ comparable across methods.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
@@ -18,6 +19,10 @@ from karel_lang.parser import parse_any
 from karel_lang.printer import to_line
 
 __all__ = ["BudgetedEvaluator", "EvaluatorState", "SearchFinished"]
+
+# How far (relative) a return may be from the task's maximum and still be the maximum: far
+# above double rounding (1e-16 a term), far below any reward step of a task (1/36 at least).
+_ROUNDING = 1e-9
 
 AnyProgram = Program | ComposedProgram
 
@@ -112,7 +117,7 @@ class BudgetedEvaluator:
             raise SearchFinished
         value = self._cache.get(program)
         if value is None:
-            value = float(self._score(program))
+            value = self._settled(float(self._score(program)))
             if len(self._cache) < self._cache_size:
                 self._cache[program] = value
         else:
@@ -126,6 +131,19 @@ class BudgetedEvaluator:
             self._best = program
         if self.finished:
             raise SearchFinished
+        return value
+
+    def _settled(self, value: float) -> float:
+        """`value`, or the task's maximum when it is within float rounding of it.
+
+        Returns are sums of float rewards (eleven rewards of 1/11 add up to
+        1.0000000000000002), so a solved task may score a hair above or below its maximum;
+        the best return never exceeds the maximum and "solved" does not depend on the order
+        of additions.
+        """
+        top = self.max_return
+        if math.isfinite(top) and abs(value - top) <= _ROUNDING * max(1.0, abs(top)):
+            return top
         return value
 
     def spend(self, units: int) -> None:

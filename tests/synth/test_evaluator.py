@@ -66,3 +66,21 @@ def test_state_round_trips_through_json() -> None:
     again = BudgetedEvaluator(_score, budget=10)
     again.restore(state)
     assert again.best_program == B and again.evaluations == 2
+
+
+def test_a_return_within_rounding_of_the_maximum_is_the_maximum() -> None:
+    from karel_lang import parse
+    from synth.evaluator import BudgetedEvaluator, SearchFinished
+
+    eleven = sum([1 / 11] * 11)
+    assert eleven > 1.0  # the float sum the lelis CleanHouse reward gives
+    scores = {"over": eleven, "under": 1.0 - 2e-16, "near": 0.9999}
+    programs = {name: parse(f"DEF run m( {'move ' * (i + 1)}m)") for i, name in enumerate(scores)}
+    lookup = {program: scores[name] for name, program in programs.items()}
+    for name in ("over", "under"):
+        evaluator = BudgetedEvaluator(lookup.__getitem__, 10, max_return=1.0)
+        with pytest.raises(SearchFinished):
+            evaluator(programs[name])
+        assert evaluator.best_return == 1.0 and evaluator.finished
+    evaluator = BudgetedEvaluator(lookup.__getitem__, 10, max_return=1.0)
+    assert evaluator(programs["near"]) == 0.9999  # a real shortfall stays
