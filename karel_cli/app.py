@@ -7,9 +7,13 @@ only assembles them. `main(argv) -> int` is what tests call.
 from __future__ import annotations
 
 import argparse
+import logging
+import os
 import sys
 from collections.abc import Sequence
 from importlib import metadata
+
+import shtab
 
 from karel_cli import dataset, language, run, sample, search, tasks, tokens, vae, world
 from karel_cli.status import EXIT_BAD_INPUT
@@ -31,6 +35,20 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--version", action="version", version=f"%(prog)s {_version()}",
         help="print the version and exit",
+    )  # fmt: skip
+    loudness = parser.add_mutually_exclusive_group()
+    loudness.add_argument(
+        "-v", "--verbose", action="store_true",
+        help="also log debugging detail (before the command: karel -v search ...)",
+    )  # fmt: skip
+    loudness.add_argument(
+        "-q", "--quiet", action="store_true",
+        help="log only warnings and errors, and show no progress bars",
+    )  # fmt: skip
+    shtab.add_argument_to(
+        parser, ["--print-completion"],
+        help="print a shell completion script: karel --print-completion bash > "
+        "~/.local/share/bash-completion/completions/karel (or zsh, tcsh)",
     )  # fmt: skip
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for group in COMMAND_GROUPS:
@@ -54,6 +72,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args, unknown = parser.parse_known_args(argv)
     if unknown:  # reported with the subcommand's usage, not the top-level one
         args.parser.error(f"unrecognized arguments: {' '.join(unknown)}")
+    _configure_logging(args)
+    bars = os.environ.get("TQDM_DISABLE")
+    if args.quiet:
+        os.environ["TQDM_DISABLE"] = "1"
     try:
         return int(args.handler(args) or 0)
     except KarelError as error:
@@ -66,6 +88,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as error:
         print(f"karel {args.command}: interrupted", file=sys.stderr)
         return error.exit_status if isinstance(error, Interrupted) else 130
+    finally:  # in-process callers (tests, notebooks) get their environment back
+        if bars is None:
+            os.environ.pop("TQDM_DISABLE", None)
+        else:
+            os.environ["TQDM_DISABLE"] = bars
+
+
+def _configure_logging(args: argparse.Namespace) -> None:
+    """Status lines go through `logging` to stderr: INFO by default, DEBUG with -v, WARNING
+    with -q (which also turns every progress bar off, through tqdm's TQDM_DISABLE)."""
+    level = logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(f"karel {args.command}: %(message)s"))
+    root = logging.getLogger("karel_cli")
+    root.handlers[:] = [handler]
+    root.setLevel(level)
+    root.propagate = False
 
 
 def entry_point() -> None:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import statistics
-import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -19,6 +19,8 @@ from synth.api import SearchResult, get_strategy, strategy_names
 from synth.runner import CHECKPOINT_FILE, RESULT_FILE, RunSpec, run_search
 
 __all__ = ["register", "render_best"]
+
+log = logging.getLogger(__name__)
 
 
 def _score_for(task: str, suite: str):  # -> rl.evaluate.Evaluator (imported lazily)
@@ -176,11 +178,11 @@ def _run_parallel(jobs: list[dict[str, Any]], workers: int, quiet: bool) -> list
             result = future.result()
             results.append(result)
             if not quiet:
-                print(
-                    f"seed {result['seed']}: return {result['best_return']:.4f} after "
-                    f"{result['evaluations']} evaluations ({result['wall_time']:.1f} s)",
-                    file=sys.stderr,
-                )
+                log.info(
+                    "seed %s: return %.4f after %s evaluations (%.1f s)",
+                    result["seed"], result["best_return"], result["evaluations"],
+                    result["wall_time"],
+                )  # fmt: skip
     except KeyboardInterrupt:
         # Workers stop at their next step boundary with a checkpoint (SIGINT reached them
         # too from the terminal; SIGTERM is passed on); queued seeds never start.
@@ -246,7 +248,7 @@ def _cmd_search(args: argparse.Namespace) -> int:
             results = []
     except KeyboardInterrupt:
         if where is not None:
-            print(f"interrupted; continue with: karel search --resume {where}", file=sys.stderr)
+            log.warning("interrupted; continue with: karel search --resume %s", where)
         raise
     results = sorted(finished + results, key=lambda r: r["seed"])
     summary = _summary(results)

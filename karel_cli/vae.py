@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+import logging
 from pathlib import Path
 
 from karel_lang.config import add_config_arguments, config_from_args, positive_int
@@ -36,6 +36,8 @@ from karel_lang.errors import KarelError
 from synth.vae.config import ModelConfig, TrainConfig
 
 __all__ = ["register"]
+
+log = logging.getLogger(__name__)
 
 
 def _cmd_train_vae(args: argparse.Namespace) -> int:
@@ -69,11 +71,10 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
             f"{args.data} uses the {splits.train.vocab.name} vocabulary; pass --vocab "
             f"{splits.train.vocab.name} to train on it"
         )
-    print(
-        f"training on {len(splits.train)} programs, validating on {len(splits.validation)} "
-        f"({args.data}) into {args.out}",
-        file=sys.stderr,
-    )
+    log.info(
+        "training on %d programs, validating on %d (%s) into %s",
+        len(splits.train), len(splits.validation), args.data, args.out,
+    )  # fmt: skip
     result = train_vae(
         splits,
         args.out,
@@ -81,7 +82,7 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
         train_config,
         resume=args.resume,
         progress=not args.no_progress,
-        log=lambda line: print(line, file=sys.stderr),
+        log=log.info,
     )
     best = result.best
     summary = {

@@ -143,3 +143,26 @@ def test_fmt_check_and_write_leave_files_with_comments_alone(tmp_path: Path, cap
         assert main(["fmt", flag, str(path)]) == EXIT_BAD_INPUT
         assert "has comments" in capsys.readouterr().err
     assert path.read_text() == text
+
+
+def test_quiet_and_verbose_set_the_log_level(tmp_path: Path, capsys) -> None:
+    import logging
+
+    argv = ["search", "--task", "Maze", "--suite", "lelis", "--budget", "300", "--seeds",
+            "1-2", "--workers", "1", "--no-progress"]  # fmt: skip
+    assert main(argv) == EXIT_OK
+    assert "seed 1: return" in capsys.readouterr().err  # a status line, logged at INFO
+    assert main(["-q", *argv]) == EXIT_OK
+    assert capsys.readouterr().err == ""
+    assert main(["-v", "tasks"]) == EXIT_OK
+    assert logging.getLogger("karel_cli").level == logging.DEBUG
+    with pytest.raises(SystemExit):
+        main(["-q", "-v", "tasks"])
+
+
+def test_a_shell_completion_script_names_the_commands(capsys) -> None:
+    with pytest.raises(SystemExit) as stop:
+        main(["--print-completion", "bash"])
+    assert stop.value.code == 0
+    script = capsys.readouterr().out
+    assert "complete" in script and "search" in script and "train-vae" in script
