@@ -136,3 +136,20 @@ def test_truncation_and_render():
     image.reset(seed=0)
     frame = image.render()
     assert frame.ndim == 3 and frame.shape[2] == 3
+
+
+@pytest.mark.parametrize(("task", "suite"), [("Maze", "lelis"), ("CleanHouse", "hprl")])
+def test_sb3_cnn_policy_learns_on_small_grids(task: str, suite: str) -> None:
+    from stable_baselines3 import PPO
+
+    from rl.policies import karel_policy_kwargs
+
+    env = KarelEnv(task, suite)
+    model = PPO(
+        "CnnPolicy", env, n_steps=32, batch_size=16, n_epochs=1, seed=0, device="cpu",
+        policy_kwargs=karel_policy_kwargs(features_dim=32),
+    )  # fmt: skip
+    model.learn(64)
+    observation, _ = env.reset(seed=1)
+    action, _ = model.predict(observation, deterministic=True)
+    assert env.action_space.contains(int(action))
