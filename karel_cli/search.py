@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from karel_lang.config import add_config_arguments, parse_seeds, positive_int
-from karel_lang.errors import KarelError
+from karel_lang.errors import KarelError, MissingDependencyError
 from karel_lang.fileio import atomic_write_json
 from karel_lang.printer import to_indented
 from synth.api import SearchResult, get_strategy, strategy_names
@@ -330,7 +330,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     seen: set[str] = set()
-    configs = {name: get_strategy(name).Config for name in strategy_names()}
+    configs = {}
+    for name in strategy_names():
+        try:
+            configs[name] = get_strategy(name).Config
+        except MissingDependencyError:  # listed; choosing it says what to install
+            continue
     for name, config in configs.items():
         fields = set(config.__dataclass_fields__)
         sharing = [

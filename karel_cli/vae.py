@@ -32,7 +32,7 @@ import logging
 from pathlib import Path
 
 from karel_lang.config import add_config_arguments, config_from_args, positive_int
-from karel_lang.errors import KarelError
+from karel_lang.errors import KarelError, missing_dependency
 from synth.vae.config import ModelConfig, TrainConfig
 
 __all__ = ["register"]
@@ -40,7 +40,15 @@ __all__ = ["register"]
 log = logging.getLogger(__name__)
 
 
+def _require_torch(command: str) -> None:
+    try:
+        import torch  # noqa: F401 - only checks that the optional package is there
+    except ModuleNotFoundError as error:
+        raise missing_dependency(error, f"karel {command}") from None
+
+
 def _cmd_train_vae(args: argparse.Namespace) -> int:
+    _require_torch("train-vae")
     from synth.vae.checkpoint import LAST_FILE, MODEL_FILE
     from synth.vae.data import load_splits
     from synth.vae.train import train_vae
@@ -147,6 +155,7 @@ def _resumed_settings(args: argparse.Namespace) -> tuple[ModelConfig, TrainConfi
 
 
 def _cmd_eval_vae(args: argparse.Namespace) -> int:
+    _require_torch("eval-vae")
     import torch
 
     from synth.latent_search import DEFAULT_MODEL_DIR

@@ -7,12 +7,33 @@ __all__ = [
     "KarelSyntaxError",
     "KarelValueError",
     "KarelWorldError",
+    "MissingDependencyError",
     "VocabularyError",
+    "missing_dependency",
 ]
 
 
 class KarelError(Exception):
     """Base class of every error this package raises on bad input."""
+
+
+class MissingDependencyError(KarelError):
+    """A feature needs an optional package that is not installed (see `missing_dependency`)."""
+
+
+# The optional packages and the extra of pyproject.toml that installs each.
+_EXTRAS = {"torch": "vae", "gymnasium": "rl", "stable_baselines3": "rl", "sb3_contrib": "rl"}
+
+
+def missing_dependency(error: ModuleNotFoundError, purpose: str) -> MissingDependencyError:
+    """The error to raise when `purpose` failed to import an optional package."""
+    module = (error.name or "").partition(".")[0]
+    extra = _EXTRAS.get(module)
+    if extra is None:  # not an optional package: a real import bug, keep its message
+        return MissingDependencyError(f"{purpose} cannot be loaded: {error}")
+    return MissingDependencyError(
+        f"{purpose} needs {module}, which is not installed: pip install 'karel-prl[{extra}]'"
+    )
 
 
 class KarelValueError(KarelError, ValueError):

@@ -46,7 +46,7 @@ import numpy as np
 
 from karel_lang.ast import Program
 from karel_lang.config import option
-from karel_lang.errors import KarelError
+from karel_lang.errors import KarelError, missing_dependency
 from karel_lang.printer import to_line
 from synth.api import CEMSettings, Strategy
 from synth.evaluator import SearchFinished
@@ -121,7 +121,10 @@ class _LatentStrategy(Strategy):
     """What the latent methods share: the model, decoding populations, evaluating them."""
 
     def _setup(self) -> None:
-        import torch
+        try:
+            import torch
+        except ModuleNotFoundError as error:
+            raise missing_dependency(error, f"search method {self.name!r}") from None
 
         torch.set_num_threads(1)  # populations are small; parallel seeds use the cores
         self.model = _load_model(self.config.model)

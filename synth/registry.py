@@ -24,7 +24,7 @@ from contextlib import contextmanager
 from importlib import metadata
 from typing import TYPE_CHECKING
 
-from karel_lang.errors import KarelError
+from karel_lang.errors import KarelError, missing_dependency
 
 if TYPE_CHECKING:  # the registry only names strategies; synth.api imports it at run time
     from synth.api import Strategy
@@ -138,6 +138,11 @@ class StrategyRegistry:
             target: object = importlib.import_module(module_name)
             for part in attribute.split("."):
                 target = getattr(target, part)
+        except ModuleNotFoundError as error:
+            if error.name is not None and module_name.startswith(error.name):
+                raise KarelError(f"search method {name!r} points at {entry}, which does not "
+                                 f"exist: {error}") from error  # fmt: skip
+            raise missing_dependency(error, f"search method {name!r}") from error
         except (ImportError, AttributeError) as error:
             raise KarelError(
                 f"search method {name!r} points at {entry}, which cannot be loaded: {error}"
