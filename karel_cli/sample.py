@@ -8,6 +8,7 @@ import sys
 from collections.abc import Callable
 
 from karel_lang.ast import Program
+from karel_lang.config import non_negative_int
 from karel_lang.errors import KarelValueError
 from karel_lang.printer import to_indented, to_line
 from karel_lang.samplers import FRESH_MAX_DEPTH, FRESH_MAX_SEQ, DatasetSampler, LelisSampler
@@ -63,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "sampler's fresh programs (depth <= 4, sequences <= 6)",
     )
     parser.add_argument("-n", type=_count, default=10, metavar="N", help="how many (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="random seed (default 0)")
     parser.add_argument(
         "--vocab",
         choices=("hprl", "leaps"),

@@ -11,7 +11,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from karel_lang.config import add_config_arguments, parse_seeds, positive_int
+from karel_lang.config import add_config_arguments, non_negative_int, parse_seeds, positive_int
 from karel_lang.errors import KarelError, MissingDependencyError
 from karel_lang.fileio import atomic_write_json
 from karel_lang.printer import to_indented
@@ -307,7 +307,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="program evaluations allowed (default 1000000, the HC paper's); for hprl-ppo and "
         "hprl-sac: macro steps (decoded and executed sub-programs)",
     )  # fmt: skip
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="random seed (default 0)")
     parser.add_argument(
         "--seeds", help="several seeds, e.g. 1-32 or 0,3,5-7: run in parallel, report mean ± std"
     )

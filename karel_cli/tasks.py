@@ -14,7 +14,7 @@ from typing import TextIO
 
 from karel_cli.language import read_program_file
 from karel_cli.status import EXIT_BAD_INPUT
-from karel_lang.config import parse_seeds
+from karel_lang.config import non_negative_int, parse_seeds
 from karel_lang.errors import KarelError, KarelSyntaxError, KarelValueError
 from karel_lang.parser import parse_any
 
@@ -228,7 +228,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Print configuration --seed of a task as a terminal view; --png also draws it.",
     )
     _add_task_arguments(parser)
-    parser.add_argument("--seed", type=int, default=0, help="configuration seed (default 0)")
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=0, help="configuration seed (default 0)"
+    )
     parser.add_argument("--png", metavar="FILE", help="also write a PNG image")
     parser.add_argument("--cell", type=int, default=None, help="PNG pixels per cell")
     parser.set_defaults(handler=_cmd_show)

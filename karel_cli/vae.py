@@ -31,7 +31,12 @@ import json
 import logging
 from pathlib import Path
 
-from karel_lang.config import add_config_arguments, config_from_args, positive_int
+from karel_lang.config import (
+    add_config_arguments,
+    config_from_args,
+    non_negative_int,
+    positive_int,
+)
 from karel_lang.errors import KarelError, missing_dependency
 from synth.vae.config import ModelConfig, TrainConfig
 
@@ -256,10 +261,10 @@ def _register_eval(subparsers: argparse._SubParsersAction) -> None:
         help="programs per batch (default: 1024)",
     )  # fmt: skip
     parser.add_argument(
-        "--seed", type=int, default=0, help="seed of the loss terms' eps (default: 0)"
+        "--seed", type=non_negative_int, default=0, help="seed of the loss terms' eps (default: 0)"
     )
     parser.add_argument(
-        "--threads", type=int, default=1,
+        "--threads", type=non_negative_int, default=1,
         help="torch CPU threads (0: torch's default; default: 1)",
     )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")

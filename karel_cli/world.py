@@ -9,6 +9,7 @@ import numpy as np
 
 from karel_cli.language import read_text_file
 from karel_cli.status import EXIT_BAD_INPUT
+from karel_lang.config import non_negative_int
 from karel_lang.errors import KarelError, KarelWorldError
 from karel_lang.kworld import format_kworld, parse_kworld, save_kworld
 from karel_lang.render import DEFAULT_CELL, render_ascii, render_png
@@ -107,7 +108,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     rand.add_argument("--height", type=int, default=8, help="rows (default 8)")
     rand.add_argument("--width", type=int, default=8, help="columns (default 8)")
-    rand.add_argument("--seed", type=int, default=0, help="numpy default_rng seed (default 0)")
+    rand.add_argument(
+        "--seed", type=non_negative_int, default=0, help="numpy default_rng seed (default 0)"
+    )
     rand.add_argument("--wall-prob", type=float, default=0.15, help="wall probability per cell")
     rand.add_argument("--marker-prob", type=float, default=0.15, help="marker probability")
     rand.add_argument(

@@ -20,6 +20,7 @@ __all__ = [
     "add_config_arguments",
     "config_from_args",
     "config_help",
+    "non_negative_int",
     "option",
     "parse_seeds",
     "positive_int",
@@ -193,6 +194,17 @@ def parse_seeds(text: str) -> list[int]:
     if not seeds or min(seeds) < 0:
         raise KarelValueError("--seeds needs at least one non-negative seed")
     return list(dict.fromkeys(seeds))
+
+
+def non_negative_int(text: str) -> int:
+    """An argparse `type` for counts that may be zero (e.g. threads, 0 meaning the default)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
 
 
 def positive_int(text: str) -> int:

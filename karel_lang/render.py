@@ -85,9 +85,22 @@ def _font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
         return ImageFont.load_default()
 
 
+# The largest image a render may make (PIL's own decompression-bomb limit is ~179M pixels).
+MAX_PIXELS = 100_000_000
+
+
 def _check_cell(cell: int) -> None:
     if isinstance(cell, bool) or not isinstance(cell, int) or cell < MIN_CELL:
         raise KarelValueError(f"cell is a pixel size of at least {MIN_CELL}, got {cell!r}")
+
+
+def _check_size(height: int, width: int, cell: int) -> None:
+    pixels = (height * cell + 1) * (width * cell + 1)
+    if pixels > MAX_PIXELS:
+        raise KarelValueError(
+            f"a {height}x{width} world at {cell} pixels a cell is a {pixels:,}-pixel image, "
+            f"more than {MAX_PIXELS:,}: use a smaller --cell"
+        )
 
 
 def _centred_text(
@@ -157,6 +170,7 @@ def render_png(
     """
     _check_cell(cell)
     height, width = world.shape
+    _check_size(height, width, cell)
     grid_w, grid_h = width * cell + 1, height * cell + 1
     strip = caption_height(cell) if caption is not None else 0
     image = Image.new("RGB", (grid_w, grid_h + strip), FREE_COLOR)

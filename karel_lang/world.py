@@ -277,6 +277,10 @@ def _world_from_hwc(array: np.ndarray, *, layout: str, other: str) -> World:
 RandomSource = np.random.Generator | np.random.RandomState
 
 
+# The largest world `random_world` draws (its uniform draws take 8 bytes a cell).
+MAX_RANDOM_CELLS = 100_000_000
+
+
 def random_world(
     rng: RandomSource,
     height: int = 8,
@@ -315,6 +319,11 @@ def random_world(
         )
     if height < 1 or width < 1:
         raise KarelValueError(f"a world needs at least one cell, got {height}×{width}")
+    if height * width > MAX_RANDOM_CELLS:
+        raise KarelValueError(
+            f"a random world of {height}×{width} cells is larger than {MAX_RANDOM_CELLS:,} "
+            "cells; draw a smaller one"
+        )
     if not (0.0 <= wall_prob <= 1.0 and 0.0 <= marker_prob <= 1.0):
         raise KarelValueError(
             f"wall_prob and marker_prob are probabilities in [0, 1], got {wall_prob} and "

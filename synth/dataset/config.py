@@ -44,7 +44,9 @@ class DatasetConfig:
     """
 
     n: int = option(1000, "programs to keep")
-    seed: int = option(0, "random seed: the dataset is a function of the seed and the settings")
+    seed: int = option(
+        0, "random seed: the dataset is a function of the seed and the settings", minimum=0
+    )
     chunk_size: int = option(
         2000,
         "programs per chunk file (each chunk is generated from its own seed, so the dataset "

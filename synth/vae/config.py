@@ -93,11 +93,12 @@ class TrainConfig:
     )
     lr_step: int = option(10, "StepLR period in epochs (HPRL: 10)", minimum=1)
     lr_gamma: float = option(0.95, "StepLR factor (HPRL: 0.95)", above=0, maximum=1)
-    seed: int = option(0, "seed of the initial weights, the batch order and eps")
+    seed: int = option(0, "seed of the initial weights, the batch order and eps", minimum=0)
     threads: int = option(
         1,
         "torch CPU threads (0: torch's default); on a busy machine 1 is fastest (2 threads on "
         "this shared 2-core machine were 5x slower than 1)",
+        minimum=0,
     )
     device: str = option("cpu", "torch device to train on, e.g. cpu or cuda")
     train_programs: int | None = option(

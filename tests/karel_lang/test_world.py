@@ -315,3 +315,12 @@ def test_random_world_rejects_bad_arguments() -> None:
 
 def test_str_is_the_framed_kworld_text() -> None:
     assert str(_expected_hand_built()) == "|*****|\n|*1 v*|\n|* * *|\n|*****|\nagent-markers: 2\n"
+
+
+def test_huge_random_worlds_and_images_are_refused() -> None:
+    from karel_lang.render import render_png
+
+    with pytest.raises(KarelValueError, match="larger than"):
+        random_world(np.random.default_rng(0), 8, 10**12)
+    with pytest.raises(KarelValueError, match="use a smaller --cell"):
+        render_png(random_world(np.random.default_rng(0), 8, 8), cell=10**6)
