@@ -11,7 +11,18 @@ import sys
 from collections.abc import Sequence
 from importlib import metadata
 
-from karel_cli import dataset, language, run, sample, search, tasks, tokens, vae, world
+from karel_cli import (
+    dataset,
+    experiment,
+    language,
+    run,
+    sample,
+    search,
+    tasks,
+    tokens,
+    vae,
+    world,
+)
 from karel_cli.status import EXIT_BAD_INPUT
 from karel_lang.errors import KarelError
 from karel_lang.interrupts import Interrupted
@@ -19,7 +30,7 @@ from karel_lang.interrupts import Interrupted
 __all__ = ["build_parser", "entry_point", "main"]
 
 # Command groups, in the order `karel --help` lists them.
-COMMAND_GROUPS = (language, world, run, sample, tokens, tasks, search, dataset, vae)
+COMMAND_GROUPS = (language, world, run, sample, tokens, tasks, search, dataset, vae, experiment)
 
 
 def build_parser() -> argparse.ArgumentParser:

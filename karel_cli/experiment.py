@@ -1,0 +1,156 @@
+"""`karel experiment run|status|report|import`: experiment grids, the results store, the report.
+
+    karel experiment run FILE [--store DIR] [--backend local|ray] [--address ADDR] [--workers N]
+    karel experiment status FILE [--store DIR]
+    karel experiment report STORE [--out DIR]
+    karel experiment import RESULTS_DIR [--store DIR] [--model MODEL_DIR ...]
+
+`run` runs every cell of the experiment that the store does not hold yet (an interrupted one
+resumes from its checkpoint); the library behind it is `rl.experiments`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import Counter
+
+from tqdm import tqdm
+
+from karel_cli.status import EXIT_OK
+from karel_lang.config import positive_int
+from karel_lang.errors import KarelError
+
+__all__ = ["register"]
+
+DEFAULT_STORE = "results"
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from rl.experiments import RunOptions, Store, load_experiment, run_cells
+
+    experiment = load_experiment(args.file)
+    store = Store(args.store)
+    store.save_experiment(experiment)
+    store.reindex()
+    cells = list(experiment.cells())
+    options = RunOptions(
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        progress=not args.no_progress,
+    )
+    todo = sum(store.read_done(cell.id) is None for cell in cells)
+    print(
+        f"{experiment.name}: {len(cells)} cells, {len(cells) - todo} done, running {todo} "
+        f"({args.backend}) into {store.root}",
+        file=sys.stderr,
+    )
+    summary = run_cells(store, cells, options)
+    for cell_id, message in summary.failed:
+        print(f"karel experiment run: cell {cell_id} failed: {message}", file=sys.stderr)
+    if summary.failed:
+        raise KarelError(f"{len(summary.failed)} of {todo} cells failed (listed above)")
+    print(f"{experiment.name}: {summary.ran} cells ran; all {len(cells)} done", file=sys.stderr)
+    return EXIT_OK
+
+
+def _cmd_status(args: argparse.Namespace) -> int:
+    from rl.experiments import CellState, Store, load_experiment
+
+    experiment = load_experiment(args.file)
+    store = Store(args.store)
+    cells = list(experiment.cells())
+    states = {cell.id: store.state(cell) for cell in cells}
+    if not args.summary:
+        width = max(len(cell.id) for cell in cells)
+        for cell in cells:
+            print(f"{cell.id:<{width}}  {cell.label:<14} {states[cell.id]}")
+    counts = Counter(states.values())
+    order = (CellState.DONE, CellState.RUNNING, CellState.INTERRUPTED, CellState.MISSING)
+    print(
+        f"{experiment.name}: " + ", ".join(f"{counts[s]} {s}" for s in order),
+        file=sys.stderr,
+    )
+    bar = tqdm(total=len(cells), initial=counts[CellState.DONE], unit="cell", desc="done",
+               file=sys.stderr, disable=args.no_progress)  # fmt: skip
+    bar.close()
+    return EXIT_OK
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from rl.experiments import Store
+    from rl.experiments.report import build_report
+
+    store = Store(args.store)
+    if not store.root.is_dir():
+        raise KarelError(f"{store.root}: no results store here (karel experiment run makes one)")
+    written = build_report(store, args.out, title=args.title)
+    for path in written[:2]:
+        print(path)
+    print(f"{len(written) - 2} figures in {args.out}/figures", file=sys.stderr)
+    return EXIT_OK
+
+
+def _cmd_import(args: argparse.Namespace) -> int:
+    from rl.experiments import Store
+    from rl.experiments.importer import import_benchmarks
+
+    count = import_benchmarks(Store(args.store), args.results, tuple(args.model or ()))
+    print(f"imported {count} records into {args.store}", file=sys.stderr)
+    return EXIT_OK
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "experiment",
+        help="run experiment grids into a results store, and report on them",
+        description="Experiment files (TOML: methods × suites × tasks × seeds × budgets), the "
+        "results store (one folder per cell, an SQLite index) and the report.",
+    )
+    commands = parser.add_subparsers(dest="experiment_command", metavar="ACTION", required=True)
+
+    run = commands.add_parser(
+        "run", help="run every cell of an experiment that the store does not hold",
+        description="Run the missing cells of FILE; interrupted cells resume from their "
+        "checkpoint; Ctrl-C lets each running cell save a checkpoint first.",
+    )  # fmt: skip
+    run.add_argument("file", metavar="FILE", help="experiment file (TOML)")
+    run.add_argument("--store", default=DEFAULT_STORE, help=f"store folder ({DEFAULT_STORE})")
+    run.add_argument("--backend", choices=("local", "ray"), default="local",
+                     help="local: a process pool here; ray: Ray tasks (pip install "
+                     "'karel-prl[ray]')")  # fmt: skip
+    run.add_argument("--address", help="a running Ray cluster (ray start --head); the store "
+                     "must be on a path every node reaches")  # fmt: skip
+    run.add_argument("--workers", type=positive_int,
+                     help="local: processes; ray without --address: CPUs (default: all)")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.set_defaults(handler=_cmd_run)
+
+    status = commands.add_parser(
+        "status", help="list done, running, interrupted and missing cells",
+    )  # fmt: skip
+    status.add_argument("file", metavar="FILE", help="experiment file (TOML)")
+    status.add_argument("--store", default=DEFAULT_STORE, help=f"store folder ({DEFAULT_STORE})")
+    status.add_argument("--summary", action="store_true", help="only the counts")
+    status.add_argument("--no-progress", action="store_true", help="no progress bar")
+    status.set_defaults(handler=_cmd_status)
+
+    report = commands.add_parser(
+        "report", help="Markdown and HTML report (tables next to published numbers, figures)",
+    )  # fmt: skip
+    report.add_argument("store", metavar="STORE", help="store folder")
+    report.add_argument("--out", default="report", help="output folder (default report)")
+    report.add_argument("--title", default="Results", help="the report's title")
+    report.set_defaults(handler=_cmd_report)
+
+    importing = commands.add_parser(
+        "import", help="import results measured before the store existed",
+        description="Import benchmarks/results search and ablation JSON files (as summaries "
+        "marked imported) and trained VAE folders (metrics.csv, config.json) into a store.",
+    )  # fmt: skip
+    importing.add_argument("results", metavar="RESULTS_DIR", help="benchmark results folder")
+    importing.add_argument("--store", default=DEFAULT_STORE, help=f"store ({DEFAULT_STORE})")
+    importing.add_argument("--model", action="append", metavar="MODEL_DIR",
+                           help="a trained VAE folder to import (repeatable)")  # fmt: skip
+    importing.set_defaults(handler=_cmd_import)

@@ -1,0 +1,142 @@
+"""Running an experiment's missing cells: a local process pool, or Ray tasks on a cluster.
+
+Both backends call `rl.experiments.cells.run_cell` once per cell and hand each finished record
+to the store's index in this (the driving) process, with a progress bar over cells. Cells are
+independent and idempotent (a done cell is returned, an interrupted one resumes from its
+checkpoint), so Ray may retry a cell whose worker was lost.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from typing import Any
+
+from tqdm import tqdm
+
+from karel_lang.errors import KarelError
+from rl.experiments.cells import run_cell
+from rl.experiments.spec import Cell
+from rl.experiments.store import Store
+
+__all__ = ["BACKENDS", "RunOptions", "run_cells"]
+
+BACKENDS = ("local", "ray")
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How `karel experiment run` runs the missing cells."""
+
+    backend: str = "local"
+    workers: int | None = None  # local: processes; ray: CPUs of a local instance
+    address: str | None = None  # ray: a running cluster (`ray start --head`); None: local
+    retries: int = 3  # ray: times a cell is retried after its worker dies
+    progress: bool = True
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    ran: int
+    failed: list[tuple[str, str]]
+
+
+def _bar(total: int, options: RunOptions) -> tqdm:
+    return tqdm(total=total, unit="cell", desc="cells", disable=not options.progress, file=sys.stderr)
+
+
+def _run_local(
+    store: Store, cells: Sequence[Cell], options: RunOptions, on_done: Callable[[dict], None]
+) -> list[tuple[str, str]]:
+    workers = options.workers or os.cpu_count() or 1
+    failed: list[tuple[str, str]] = []
+    bar = _bar(len(cells), options)
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(cells)))
+    try:
+        pending: dict[Future, Cell] = {
+            pool.submit(run_cell, str(store.root), cell.to_json(), "local"): cell for cell in cells
+        }
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                cell = pending.pop(future)
+                try:
+                    on_done(future.result())
+                except KeyboardInterrupt:
+                    raise
+                except Exception as error:  # one bad cell does not stop the others
+                    failed.append((cell.id, f"{type(error).__name__}: {error}"))
+                bar.update(1)
+    except KeyboardInterrupt:
+        # The workers got the signal too: each saves its cell's checkpoint and stops.
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        bar.close()
+    return failed
+
+
+def _run_ray(
+    store: Store, cells: Sequence[Cell], options: RunOptions, on_done: Callable[[dict], None]
+) -> list[tuple[str, str]]:
+    try:
+        import ray
+    except ImportError:
+        raise KarelError(
+            "the ray backend needs Ray: pip install 'karel-prl[ray]' (or pip install ray)"
+        ) from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        if options.address is not None:
+            ray.init(address=options.address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=options.workers, include_dashboard=False, log_to_driver=False)
+    task = ray.remote(num_cpus=1, max_retries=options.retries, retry_exceptions=False)(run_cell)
+    root = str(store.root.resolve())
+    pending = {task.remote(root, cell.to_json(), "ray"): cell for cell in cells}
+    failed: list[tuple[str, str]] = []
+    bar = _bar(len(cells), options)
+    try:
+        while pending:
+            finished, _ = ray.wait(list(pending), num_returns=1)
+            for ref in finished:
+                cell = pending.pop(ref)
+                try:
+                    on_done(ray.get(ref))
+                except Exception as error:
+                    failed.append((cell.id, f"{type(error).__name__}: {error}"))
+                bar.update(1)
+    except KeyboardInterrupt:
+        for ref in pending:
+            ray.cancel(ref)
+        raise
+    finally:
+        bar.close()
+        if started_here:
+            ray.shutdown()
+    return failed
+
+
+def run_cells(store: Store, cells: Sequence[Cell], options: RunOptions) -> RunSummary:
+    """Run `cells` (those not done) on the chosen backend; each record goes into the index."""
+    if options.backend not in BACKENDS:
+        raise KarelError(f"unknown backend {options.backend!r} (choose {', '.join(BACKENDS)})")
+    if options.address is not None and options.backend != "ray":
+        raise KarelError("--address is the address of a Ray cluster; add --backend ray")
+    todo = [cell for cell in cells if store.read_done(cell.id) is None]
+    if not todo:
+        return RunSummary(0, [])
+    ran = 0
+
+    def on_done(record: dict[str, Any]) -> None:
+        nonlocal ran
+        store.index_records([record])
+        ran += 1
+
+    runner = _run_local if options.backend == "local" else _run_ray
+    failed = runner(store, todo, options, on_done)
+    return RunSummary(ran, failed)

@@ -1,0 +1,174 @@
+"""Running one cell into its store folder: resumable, atomic, with provenance.
+
+`run_cell` is what every backend calls (in a pool process, or as a Ray task on any node). It
+takes a lease on the folder, resumes from the cell's checkpoint when there is one, writes the
+result, curve, program and provenance, and last of all `done.json`. Running a cell that is done
+returns its record without running anything, so a retried task (a lost Ray worker) is harmless.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import time
+from pathlib import Path
+from typing import Any
+
+from karel_lang.errors import KarelError
+from karel_lang.fileio import atomic_write_json, atomic_write_text
+from rl.experiments.provenance import now, provenance
+from rl.experiments.spec import Cell
+from rl.experiments.store import DONE_FILE, LEASE_FILE, Store
+
+__all__ = ["EVALUATIONS", "run_cell"]
+
+EVALUATIONS = "program evaluations"
+
+
+def _search_metrics(result: dict[str, Any], suite: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The metrics and the learning curve of a finished search run's result.json."""
+    from rl.tasks.table import SUITES
+
+    report = result.get("report", {})
+    unit = report.get("budget_unit", EVALUATIONS)
+    # One evaluation runs the program on every configuration of the suite; a macro step runs
+    # one sub-program on one state.
+    per_unit = SUITES[suite].n_configs if unit == EVALUATIONS else 1
+    metrics = {
+        "final_return": result["best_return"],
+        "solved": int(bool(result["solved"])),
+        "evaluations": result["evaluations"],
+        "evaluations_to_solve": result["evaluations_to_solve"],
+        "budget_unit": unit,
+        "executions_per_unit": per_unit,
+        "executions": result["evaluations"] * per_unit,
+        "wall_time": result["wall_time"],
+    }
+    if report.get("curve"):
+        # An RL strategy's own curve: the evaluation return against its budget unit.
+        curve = {
+            "x": "macro_steps" if unit == "macro steps" else unit,
+            "y": "evaluation_return",
+            "points": [
+                [point.get("macro_steps"), point.get("evaluation_return")]
+                for point in report["curve"]
+            ],
+            "training": [
+                [point.get("macro_steps"), point.get("training_return")]
+                for point in report["curve"]
+            ],
+        }
+    else:
+        curve = {"x": unit, "y": "best_return", "points": result["history"]}
+    return metrics, curve
+
+
+def _run_search(cell: Cell, directory: Path) -> tuple[dict[str, Any], dict[str, Any], str | None]:
+    from rl.evaluate import Evaluator
+    from synth.runner import CHECKPOINT_FILE, RESULT_FILE, RunSpec, run_search
+
+    params = cell.params
+    run_dir = directory / "run"
+    result_path = run_dir / RESULT_FILE
+    if not result_path.exists():  # else: it ended but was killed before done.json
+        evaluator = Evaluator(params["task"], params["suite"])
+        spec = RunSpec(
+            params["method"],
+            evaluator.search_problem(),
+            params["budget"],
+            params["seed"],
+            params["config"],
+        )
+        resume = (run_dir / CHECKPOINT_FILE).exists()
+        run_search(spec, evaluator, out_dir=run_dir, resume=resume, progress=False)
+    result = json.loads(result_path.read_text(encoding="utf-8"))
+    metrics, curve = _search_metrics(result, params["suite"])
+    return metrics, curve, result.get("best_program")
+
+
+def _run_vae(cell: Cell, directory: Path) -> tuple[dict[str, Any], dict[str, Any], None]:
+    from synth.vae.checkpoint import LAST_FILE
+    from synth.vae.config import ModelConfig, TrainConfig
+    from synth.vae.data import load_splits
+    from synth.vae.train import train_vae
+
+    params = cell.params
+    sizes = {k: params[k] for k in ("latent", "compressed", "executor_hidden") if params[k]}
+    model_config = ModelConfig(**sizes)
+    train_config = TrainConfig(
+        epochs=params["epochs"],
+        seed=params["seed"],
+        threads=1,
+        train_programs=params["train_programs"],
+        validation_programs=params["validation_programs"],
+    )
+    splits = load_splits(
+        params["data"],
+        max_len=model_config.max_len,
+        train_programs=params["train_programs"],
+        validation_programs=params["validation_programs"],
+    )
+    model_dir = directory / "model"
+    result = train_vae(
+        splits,
+        model_dir,
+        model_config,
+        train_config,
+        resume=(model_dir / LAST_FILE).exists(),
+        progress=False,
+        log=lambda line: None,
+    )
+    if result.interrupted or result.best is None:
+        raise KarelError(f"{model_dir}: training stopped before its first epoch ended")
+    best = result.best
+    metrics = {
+        "program_accuracy": best["program_accuracy"],
+        "execution_accuracy": best["execution_accuracy"],
+        "best_epoch": result.best_epoch,
+        "wall_time": sum(row["epoch_seconds"] for row in result.history),
+        "budget_unit": "epochs",
+    }
+    curve = {
+        "x": "epoch",
+        "y": "program_accuracy",
+        "points": [[row["epoch"], row["program_accuracy"]] for row in result.history],
+        "execution": [[row["epoch"], row["execution_accuracy"]] for row in result.history],
+    }
+    return metrics, curve, None
+
+
+def run_cell(store_root: str, cell_json: dict[str, Any], backend: str = "local") -> dict[str, Any]:
+    """Run one cell into `store_root` (or return its record if it is done); the record."""
+    store = Store(store_root)
+    cell = Cell.from_json(cell_json)
+    done = store.read_done(cell.id)
+    if done is not None:
+        return done
+    directory = store.cell_dir(cell.id)
+    atomic_write_json(directory / "cell.json", cell.to_json())
+    lease = directory / LEASE_FILE
+    started = now()
+    atomic_write_json(lease, {"host": socket.gethostname(), "pid": os.getpid(), "since": started})
+    clock = time.perf_counter()
+    try:
+        if cell.kind == "search":
+            metrics, curve, program = _run_search(cell, directory)
+        elif cell.kind == "vae":
+            metrics, curve, program = _run_vae(cell, directory)
+        else:
+            raise KarelError(f"{directory}: unknown cell kind {cell.kind!r}")
+        record = {
+            "cell": cell.to_json(),
+            "source": "ran",
+            "metrics": metrics,
+            "provenance": provenance(started, time.perf_counter() - clock, backend),
+        }
+        atomic_write_json(directory / "curve.json", curve)
+        if program is not None:
+            atomic_write_text(directory / "best.karel", program + "\n")
+        atomic_write_json(directory / "provenance.json", record["provenance"])
+        atomic_write_json(directory / DONE_FILE, record)  # last: now the cell counts as done
+        return record
+    finally:
+        lease.unlink(missing_ok=True)

@@ -1,0 +1,369 @@
+"""Experiment files: a TOML grid of methods × suites × tasks × seeds (× budgets), and its cells.
+
+An experiment file names what to run; every combination is one *cell*: one run of a strategy
+(a registered search method, HPRL's trainers included) or one VAE training. A cell's identity
+is a hash of everything that defines the run, so the same cell in two experiments is stored
+once, and a finished cell is never run again.
+
+Search experiment (`kind = "search"`, the default)::
+
+    name = "lelis-search"
+    title = "HC, SHC and CEBS on the lelis suite"
+    seeds = "0-7"                 # or a list; each method may override
+    suites = ["lelis"]
+    tasks = []                    # empty: every task of each suite
+    checkpoints = [100, 1000]     # best-so-far columns of the report
+
+    [[methods]]
+    label = "HC"                  # how the report names it
+    method = "hc"                 # a registered strategy (synth.registry)
+    budgets = [1000000]           # one cell per budget (`budget = N` for one)
+    config = {}                   # the strategy's Config fields
+    compare = ["carvalho2024-hc"] # rows of the published-numbers file shown beside it
+
+VAE experiment (`kind = "vae"`): `data`, `seeds`, and `[[models]]` entries with `label`,
+`latents`, `epochs`, optional `train_programs`, `validation_programs`, `tie_latent` (the
+compression layer and the executor's GRU sized like the latent, as in HPRL's code) and
+`compare`. Each training runs on one thread.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import tomllib
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from karel_lang.config import parse_seeds
+from karel_lang.errors import KarelError
+
+__all__ = [
+    "Cell",
+    "Experiment",
+    "MethodEntry",
+    "VaeEntry",
+    "cell_id",
+    "load_experiment",
+    "parse_experiment",
+]
+
+KINDS = ("search", "vae")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run: what defines it (`params`, hashed into its id) and where it belongs."""
+
+    kind: str  # "search" or "vae"
+    params: dict[str, Any]
+    label: str  # the method's label in its experiment
+
+    @property
+    def id(self) -> str:
+        return cell_id(self.kind, self.params)
+
+    @property
+    def seed(self) -> int:
+        return int(self.params["seed"])
+
+    def to_json(self) -> dict[str, Any]:
+        return {"kind": self.kind, "params": self.params, "label": self.label, "id": self.id}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Cell:
+        return cls(str(data["kind"]), dict(data["params"]), str(data.get("label", "")))
+
+
+def _canonical(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"))
+
+
+def cell_id(kind: str, params: dict[str, Any]) -> str:
+    """A readable, unique folder name: the run's main settings and a hash of all of them."""
+    digest = hashlib.sha256(_canonical({"kind": kind, **params}).encode()).hexdigest()[:10]
+    if kind == "search":
+        head = f"{params['method']}_{params['suite']}_{params['task']}_b{params['budget']}"
+    elif kind == "aggregate":  # an imported summary of several seeds
+        head = f"agg_{params['method']}_{params['suite']}_{params['task']}_b{params['budget']}"
+        return f"{head}_n{len(params['seeds'])}_{digest}"
+    else:
+        head = f"vae_z{params['latent']}_e{params['epochs']}"
+    return f"{head}_s{params['seed']}_{digest}"
+
+
+@dataclass(frozen=True)
+class MethodEntry:
+    """One `[[methods]]` entry of a search experiment."""
+
+    label: str
+    method: str
+    budgets: tuple[int, ...]
+    config: dict[str, Any]
+    seeds: tuple[int, ...]
+    suites: tuple[str, ...]
+    tasks: tuple[str, ...]  # empty: every task of each suite
+    compare: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class VaeEntry:
+    """One `[[models]]` entry of a VAE experiment."""
+
+    label: str
+    latents: tuple[int, ...]
+    epochs: int
+    train_programs: int | None
+    validation_programs: int | None
+    tie_latent: bool
+    seeds: tuple[int, ...]
+    compare: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A parsed experiment file."""
+
+    name: str
+    title: str
+    description: str
+    kind: str
+    checkpoints: tuple[int, ...]
+    methods: tuple[MethodEntry, ...] = ()
+    models: tuple[VaeEntry, ...] = ()
+    data: str | None = None
+    source: str = ""  # the file's text, kept with the store
+    path: str | None = None
+    notes: tuple[str, ...] = field(default=())
+
+    def cells(self) -> Iterator[Cell]:
+        """Every cell of the grid, in file order (method, suite, task, budget, seed)."""
+        from rl.tasks import task_names
+
+        for entry in self.methods:
+            for suite in entry.suites:
+                tasks = entry.tasks or tuple(task_names(suite))
+                for task in tasks:
+                    for budget in entry.budgets:
+                        for seed in entry.seeds:
+                            params = {
+                                "method": entry.method,
+                                "suite": suite,
+                                "task": task,
+                                "budget": budget,
+                                "seed": seed,
+                                "config": entry.config,
+                            }
+                            yield Cell("search", params, entry.label)
+        for model in self.models:
+            for latent in model.latents:
+                for seed in model.seeds:
+                    params = {
+                        "data": self.data,
+                        "latent": latent,
+                        "compressed": latent if model.tie_latent else None,
+                        "executor_hidden": latent if model.tie_latent else None,
+                        "epochs": model.epochs,
+                        "train_programs": model.train_programs,
+                        "validation_programs": model.validation_programs,
+                        "seed": seed,
+                    }
+                    yield Cell("vae", params, model.label)
+
+
+class _Reader:
+    """Typed access to one TOML table, with errors that name the file and the key."""
+
+    def __init__(self, where: str, table: dict[str, Any]) -> None:
+        self.where = where
+        self.table = table
+
+    def fail(self, key: str, message: str) -> KarelError:
+        return KarelError(f"{self.where}: {key}: {message}")
+
+    def get(self, key: str, kind: type | tuple[type, ...], default: Any = ...) -> Any:
+        if key not in self.table:
+            if default is ...:
+                raise self.fail(key, "missing")
+            return default
+        value = self.table[key]
+        if isinstance(value, bool) and kind is int:
+            raise self.fail(key, f"expected an integer, got {value!r}")
+        if not isinstance(value, kind):
+            names = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
+            raise self.fail(key, f"expected {names}, got {value!r}")
+        return value
+
+    def seeds(self, key: str, default: tuple[int, ...] | None) -> tuple[int, ...]:
+        if key not in self.table:
+            if default is None:
+                raise self.fail(key, "missing (e.g. seeds = \"0-4\")")
+            return default
+        value = self.table[key]
+        if isinstance(value, str):
+            return tuple(parse_seeds(value))
+        if isinstance(value, int) and not isinstance(value, bool):
+            value = [value]
+        if not (isinstance(value, list) and value):
+            raise self.fail(key, f"expected a string like \"0-7\" or a list of seeds, got {value!r}")
+        if any(not isinstance(v, int) or isinstance(v, bool) or v < 0 for v in value):
+            raise self.fail(key, f"seeds are non-negative integers, got {value!r}")
+        return tuple(dict.fromkeys(value))
+
+    def strings(self, key: str, default: tuple[str, ...] = ()) -> tuple[str, ...]:
+        value = self.get(key, list, list(default))
+        if any(not isinstance(v, str) for v in value):
+            raise self.fail(key, f"expected a list of strings, got {value!r}")
+        return tuple(value)
+
+    def positive_ints(self, key: str) -> tuple[int, ...]:
+        value = self.table.get(key)
+        if isinstance(value, int) and not isinstance(value, bool):
+            value = [value]
+        if not isinstance(value, list) or not value:
+            raise self.fail(key, f"expected a positive integer or a list of them, got {value!r}")
+        if any(not isinstance(v, int) or isinstance(v, bool) or v < 1 for v in value):
+            raise self.fail(key, f"expected positive integers, got {value!r}")
+        return tuple(value)
+
+    def unknown(self, allowed: set[str]) -> None:
+        extra = sorted(set(self.table) - allowed)
+        if extra:
+            raise KarelError(
+                f"{self.where}: unknown key(s) {', '.join(extra)} (allowed: "
+                f"{', '.join(sorted(allowed))})"
+            )
+
+
+_TOP_KEYS = {"name", "title", "description", "kind", "seeds", "suites", "tasks", "checkpoints"}
+_TOP_KEYS |= {"methods", "models", "data", "notes"}
+_METHOD_KEYS = {"label", "method", "budget", "budgets", "config", "seeds", "suites", "tasks"}
+_METHOD_KEYS |= {"compare"}
+_MODEL_KEYS = {"label", "latents", "epochs", "train_programs", "validation_programs"}
+_MODEL_KEYS |= {"tie_latent", "seeds", "compare"}
+
+
+def _method(where: str, table: Any, defaults: dict[str, Any]) -> MethodEntry:
+    from rl.tasks import task_names
+    from synth.registry import get_strategy
+
+    if not isinstance(table, dict):
+        raise KarelError(f"{where}: expected a table ([[methods]])")
+    read = _Reader(where, table)
+    read.unknown(_METHOD_KEYS)
+    method = read.get("method", str)
+    get_strategy(method)  # a KarelError with "did you mean" for an unknown name
+    if ("budget" in table) == ("budgets" in table):
+        raise read.fail("budget", "give exactly one of budget = N or budgets = [N, ...]")
+    budgets = read.positive_ints("budget" if "budget" in table else "budgets")
+    suites = read.strings("suites", defaults["suites"])
+    if not suites:
+        raise read.fail("suites", "name at least one suite (e.g. suites = [\"lelis\"])")
+    tasks = read.strings("tasks", defaults["tasks"])
+    for suite in suites:
+        names = task_names(suite)  # KarelError for an unknown suite
+        for task in tasks:
+            if task not in names:
+                raise read.fail("tasks", f"{task!r} is not a task of the {suite} suite")
+    config = read.get("config", dict, {})
+    return MethodEntry(
+        label=read.get("label", str, method),
+        method=method,
+        budgets=budgets,
+        config=config,
+        seeds=read.seeds("seeds", defaults["seeds"]),
+        suites=suites,
+        tasks=tasks,
+        compare=read.strings("compare"),
+    )
+
+
+def _model(where: str, table: Any, defaults: dict[str, Any]) -> VaeEntry:
+    if not isinstance(table, dict):
+        raise KarelError(f"{where}: expected a table ([[models]])")
+    read = _Reader(where, table)
+    read.unknown(_MODEL_KEYS)
+    train = read.get("train_programs", int, None)
+    validation = read.get("validation_programs", int, None)
+    epochs = read.get("epochs", int)
+    if epochs < 1:
+        raise read.fail("epochs", "must be at least 1")
+    return VaeEntry(
+        label=read.get("label", str, "vae"),
+        latents=read.positive_ints("latents"),
+        epochs=epochs,
+        train_programs=train,
+        validation_programs=validation,
+        tie_latent=read.get("tie_latent", bool, True),
+        seeds=read.seeds("seeds", defaults["seeds"]),
+        compare=read.strings("compare"),
+    )
+
+
+def parse_experiment(text: str, where: str = "<experiment>") -> Experiment:
+    """The experiment in TOML `text`; a KarelError names the file and the bad key."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise KarelError(f"{where}: not valid TOML: {error}") from None
+    read = _Reader(where, data)
+    read.unknown(_TOP_KEYS)
+    kind = read.get("kind", str, "search")
+    if kind not in KINDS:
+        raise read.fail("kind", f"expected one of {', '.join(KINDS)}, got {kind!r}")
+    name = read.get("name", str)
+    if not name or any(not (c.isalnum() or c in "-_.") for c in name):
+        raise read.fail("name", f"use letters, digits, '-', '_' or '.', got {name!r}")
+    defaults = {
+        # Without top-level seeds, every entry gives its own.
+        "seeds": read.seeds("seeds", None) if "seeds" in data else None,
+        "suites": read.strings("suites"),
+        "tasks": read.strings("tasks"),
+    }
+    checkpoints = read.positive_ints("checkpoints") if "checkpoints" in data else ()
+    methods: tuple[MethodEntry, ...] = ()
+    models: tuple[VaeEntry, ...] = ()
+    if kind == "search":
+        entries = read.get("methods", list)
+        methods = tuple(
+            _method(f"{where}: methods[{i}]", t, defaults) for i, t in enumerate(entries)
+        )
+        if not methods:
+            raise read.fail("methods", "list at least one [[methods]] entry")
+        if "models" in data:
+            raise read.fail("models", "[[models]] belongs to kind = \"vae\" experiments")
+    else:
+        entries = read.get("models", list)
+        models = tuple(_model(f"{where}: models[{i}]", t, defaults) for i, t in enumerate(entries))
+        if not models:
+            raise read.fail("models", "list at least one [[models]] entry")
+        if "methods" in data:
+            raise read.fail("methods", "[[methods]] belongs to kind = \"search\" experiments")
+    return Experiment(
+        name=name,
+        title=read.get("title", str, name),
+        description=read.get("description", str, "").strip(),
+        kind=kind,
+        checkpoints=checkpoints,
+        methods=methods,
+        models=models,
+        data=read.get("data", str, None) if kind == "vae" else None,
+        source=text,
+        notes=read.strings("notes"),
+    )
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    """Read and check an experiment file."""
+    file = Path(path)
+    try:
+        text = file.read_text(encoding="utf-8")
+    except OSError as error:
+        raise KarelError(f"{file}: cannot read: {error.strerror}") from None
+    experiment = parse_experiment(text, str(file))
+    if experiment.kind == "vae" and experiment.data is None:
+        raise KarelError(f"{file}: data: missing (the dataset folder of `karel dataset`)")
+    return dataclasses.replace(experiment, path=str(file))

@@ -1,0 +1,245 @@
+"""The results store: one folder per cell, and an SQLite index over the finished ones.
+
+    STORE/
+      index.sqlite             the index (rebuilt from the folders whenever it is opened)
+      experiments/NAME.toml    the experiment files run into this store (the report's layout)
+      cells/CELL_ID/
+        cell.json              what the cell runs
+        running.json           while a worker runs it (host, pid, start time)
+        run/ or model/         the strategy's run folder (checkpoint.json while it runs) or the
+                               VAE's model folder (last.pt while it trains)
+        result.json curve.json best.karel provenance.json
+        done.json              written last, atomically: the cell counts as done only then
+
+A killed worker leaves no `done.json`, so its cell is never counted; its checkpoint lets the
+next run resume it. The index is a cache of the `done.json` files: workers (on any node of a
+cluster) only write their own cell folder, and the process that drives a run adds each record
+as it arrives, so SQLite never sees concurrent writers from other machines.
+
+Imported results (measured earlier and kept only as per-task summaries) are stored as
+*aggregate* cells: a `done.json` whose cell kind is `aggregate`, with the mean, std and number
+of seeds, and its source.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import sqlite3
+from collections.abc import Iterable, Iterator
+from contextlib import closing
+from pathlib import Path
+from typing import Any
+
+from karel_lang.errors import KarelError
+from karel_lang.fileio import atomic_write_json, atomic_write_text
+from rl.experiments.spec import Cell, Experiment, load_experiment
+
+__all__ = ["CellState", "Store"]
+
+DONE_FILE = "done.json"
+LEASE_FILE = "running.json"
+INDEX_FILE = "index.sqlite"
+
+_COLUMNS = {
+    "id": "TEXT PRIMARY KEY",
+    "kind": "TEXT",  # search, vae or aggregate
+    "label": "TEXT",
+    "method": "TEXT",
+    "suite": "TEXT",
+    "task": "TEXT",
+    "budget": "INTEGER",
+    "seed": "INTEGER",
+    "seeds": "TEXT",  # aggregates: the seeds summarised, as JSON
+    "n": "INTEGER",  # runs behind the row: 1, or an aggregate's seed count
+    "config": "TEXT",
+    "latent": "INTEGER",
+    "epochs": "INTEGER",
+    "final_return": "REAL",
+    "std_return": "REAL",
+    "solved": "INTEGER",
+    "evaluations": "REAL",
+    "evaluations_to_solve": "REAL",
+    "budget_unit": "TEXT",
+    "executions": "REAL",  # program executions on one start state (one axis for all methods)
+    "program_accuracy": "REAL",
+    "execution_accuracy": "REAL",
+    "wall_time": "REAL",
+    "source": "TEXT",
+    "git_commit": "TEXT",
+    "finished": "TEXT",
+}
+
+
+class CellState:
+    DONE = "done"
+    RUNNING = "running"
+    INTERRUPTED = "interrupted"  # a checkpoint is there: the next run resumes it
+    MISSING = "missing"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _row(record: dict[str, Any]) -> dict[str, Any]:
+    """The index row of one done.json record."""
+    cell = record["cell"]
+    params = cell["params"]
+    metrics = record.get("metrics", {})
+    provenance = record.get("provenance", {})
+    seeds = params.get("seeds")
+    return {
+        "id": cell["id"],
+        "kind": cell["kind"],
+        "label": cell.get("label"),
+        "method": params.get("method", "vae" if cell["kind"] == "vae" else None),
+        "suite": params.get("suite"),
+        "task": params.get("task"),
+        "budget": params.get("budget"),
+        "seed": params.get("seed"),
+        "seeds": None if seeds is None else json.dumps(seeds),
+        "n": metrics.get("n", 1),
+        "config": json.dumps(params.get("config", {}), sort_keys=True),
+        "latent": params.get("latent"),
+        "epochs": params.get("epochs"),
+        "final_return": metrics.get("final_return"),
+        "std_return": metrics.get("std_return"),
+        "solved": metrics.get("solved"),
+        "evaluations": metrics.get("evaluations"),
+        "evaluations_to_solve": metrics.get("evaluations_to_solve"),
+        "budget_unit": metrics.get("budget_unit"),
+        "executions": metrics.get("executions"),
+        "program_accuracy": metrics.get("program_accuracy"),
+        "execution_accuracy": metrics.get("execution_accuracy"),
+        "wall_time": metrics.get("wall_time"),
+        "source": record.get("source"),
+        "git_commit": provenance.get("git_commit"),
+        "finished": provenance.get("finished"),
+    }
+
+
+class Store:
+    """A results store rooted at a folder (created on first write)."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+
+    # -- folders ----------------------------------------------------------------------------
+
+    @property
+    def cells_dir(self) -> Path:
+        return self.root / "cells"
+
+    def cell_dir(self, cell_id: str) -> Path:
+        return self.cells_dir / cell_id
+
+    def read_done(self, cell_id: str) -> dict[str, Any] | None:
+        """The finished cell's record, or None (also for a damaged one, which then reruns)."""
+        try:
+            return json.loads((self.cell_dir(cell_id) / DONE_FILE).read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+            return None
+
+    def state(self, cell: Cell) -> str:
+        directory = self.cell_dir(cell.id)
+        if self.read_done(cell.id) is not None:
+            return CellState.DONE
+        lease = directory / LEASE_FILE
+        if lease.exists():
+            try:
+                holder = json.loads(lease.read_text(encoding="utf-8"))
+                if holder.get("host") != socket.gethostname() or _pid_alive(int(holder["pid"])):
+                    return CellState.RUNNING
+            except (OSError, json.JSONDecodeError, KeyError, ValueError, TypeError):
+                pass
+        checkpoints = ("run/checkpoint.json", "model/last.pt")
+        if any((directory / name).exists() for name in checkpoints):
+            return CellState.INTERRUPTED
+        return CellState.MISSING
+
+    def done_records(self) -> Iterator[dict[str, Any]]:
+        """Every finished cell's record (aggregates included), in folder-name order."""
+        if not self.cells_dir.is_dir():
+            return
+        for directory in sorted(self.cells_dir.iterdir()):
+            record = self.read_done(directory.name)
+            if record is not None:
+                yield record
+
+    def write_done(self, record: dict[str, Any]) -> None:
+        """Mark a cell done (atomically), then add it to the index."""
+        atomic_write_json(self.cell_dir(record["cell"]["id"]) / DONE_FILE, record)
+        self.index_records([record])
+
+    # -- experiments ------------------------------------------------------------------------
+
+    def save_experiment(self, experiment: Experiment) -> None:
+        """Keep the experiment file in the store: the report lays its tables out from it."""
+        path = self.root / "experiments" / f"{experiment.name}.toml"
+        atomic_write_text(path, experiment.source)
+
+    def experiments(self) -> list[Experiment]:
+        folder = self.root / "experiments"
+        if not folder.is_dir():
+            return []
+        return [load_experiment(path) for path in sorted(folder.glob("*.toml"))]
+
+    # -- the index --------------------------------------------------------------------------
+
+    @property
+    def index_path(self) -> Path:
+        return self.root / INDEX_FILE
+
+    def _connect(self) -> sqlite3.Connection:
+        self.root.mkdir(parents=True, exist_ok=True)
+        connection = sqlite3.connect(self.index_path, timeout=30)
+        columns = ", ".join(f"{name} {kind}" for name, kind in _COLUMNS.items())
+        connection.execute(f"CREATE TABLE IF NOT EXISTS cells ({columns})")
+        return connection
+
+    def index_records(self, records: Iterable[dict[str, Any]]) -> None:
+        rows = [_row(record) for record in records]
+        if not rows:
+            return
+        names = list(_COLUMNS)
+        marks = ", ".join("?" for _ in names)
+        try:
+            with closing(self._connect()) as connection, connection:
+                connection.executemany(
+                    f"INSERT OR REPLACE INTO cells ({', '.join(names)}) VALUES ({marks})",
+                    [[row[name] for name in names] for row in rows],
+                )
+        except sqlite3.Error as error:
+            raise KarelError(f"{self.index_path}: cannot update the index: {error}") from None
+
+    def reindex(self) -> int:
+        """Rebuild the index from the cell folders; returns the number of finished cells."""
+        records = list(self.done_records())
+        try:
+            with closing(self._connect()) as connection, connection:
+                connection.execute("DELETE FROM cells")
+        except sqlite3.Error as error:
+            raise KarelError(f"{self.index_path}: cannot rebuild the index: {error}") from None
+        self.index_records(records)
+        return len(records)
+
+    def query(self, sql: str, parameters: tuple[Any, ...] = ()) -> list[dict[str, Any]]:
+        """Rows of an SQL query on the index (table `cells`), as dicts."""
+        with closing(self._connect()) as connection:
+            connection.row_factory = sqlite3.Row
+            return [dict(row) for row in connection.execute(sql, parameters)]
+
+    def frame(self) -> Any:
+        """The index as a pandas DataFrame (pandas is needed only here)."""
+        import pandas as pd
+
+        with closing(self._connect()) as connection:
+            return pd.read_sql_query("SELECT * FROM cells", connection)
