@@ -1,6 +1,7 @@
-"""`karel experiment run|status|report|import`: experiment grids, the results store, the report.
+"""`karel experiment run|add|status|report|import`: experiment grids, the results store, the report.
 
     karel experiment run FILE [--store DIR] [--backend local|ray] [--address ADDR] [--workers N]
+    karel experiment add FILE... [--store DIR]
     karel experiment status FILE [--store DIR]
     karel experiment report STORE [--out DIR]
     karel experiment import RESULTS_DIR [--store DIR] [--model MODEL_DIR ...]
@@ -55,6 +56,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_add(args: argparse.Namespace) -> int:
+    from rl.experiments import Store, load_experiment
+
+    store = Store(args.store)
+    for file in args.files:
+        experiment = load_experiment(file)
+        store.save_experiment(experiment)
+        print(f"{experiment.name}: {len(list(experiment.cells()))} cells", file=sys.stderr)
+    return EXIT_OK
+
+
 def _cmd_status(args: argparse.Namespace) -> int:
     from rl.experiments import CellState, Store, load_experiment
 
@@ -85,7 +97,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     store = Store(args.store)
     if not store.root.is_dir():
         raise KarelError(f"{store.root}: no results store here (karel experiment run makes one)")
-    written = build_report(store, args.out, title=args.title)
+    written = build_report(store, args.out, title=args.title, shown_store=args.store)
     for path in written[:2]:
         print(path)
     print(f"{len(written) - 2} figures in {args.out}/figures", file=sys.stderr)
@@ -122,10 +134,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      "'karel-prl[ray]')")  # fmt: skip
     run.add_argument("--address", help="a running Ray cluster (ray start --head); the store "
                      "must be on a path every node reaches")  # fmt: skip
-    run.add_argument("--workers", type=positive_int,
-                     help="local: processes; ray without --address: CPUs (default: all)")
+    run.add_argument(
+        "--workers",
+        type=positive_int,
+        help="local: processes; ray without --address: CPUs (default: all)",
+    )
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.set_defaults(handler=_cmd_run)
+
+    add = commands.add_parser(
+        "add", help="keep experiment files in a store without running them (for the report)",
+    )  # fmt: skip
+    add.add_argument("files", nargs="+", metavar="FILE", help="experiment files (TOML)")
+    add.add_argument("--store", default=DEFAULT_STORE, help=f"store folder ({DEFAULT_STORE})")
+    add.set_defaults(handler=_cmd_add)
 
     status = commands.add_parser(
         "status", help="list done, running, interrupted and missing cells",

@@ -8,8 +8,9 @@
 - `importer`: results measured before the store existed.
 
 Cells run strategies through the strategy registry (`synth.registry`), so HPRL's trainers
-(`hprl-ppo`, `hprl-sac`) and any plug-in method take part without this package naming them. The report (`rl.experiments.report.build_report`) is not
-imported here, so running cells never loads matplotlib.
+(`hprl-ppo`, `hprl-sac`) and any plug-in method take part without this package naming them.
+The report (`rl.experiments.report.build_report`) is not imported here, so running cells
+never loads matplotlib.
 """
 
 from rl.experiments.backends import RunOptions, run_cells

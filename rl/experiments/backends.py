@@ -45,7 +45,9 @@ class RunSummary:
 
 
 def _bar(total: int, options: RunOptions) -> tqdm:
-    return tqdm(total=total, unit="cell", desc="cells", disable=not options.progress, file=sys.stderr)
+    return tqdm(
+        total=total, unit="cell", desc="cells", disable=not options.progress, file=sys.stderr
+    )
 
 
 def _run_local(

@@ -15,11 +15,11 @@ import matplotlib
 import matplotlib.ticker
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402 - after choosing the off-screen backend
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from rl.experiments.published import PublishedRow  # noqa: E402
-from rl.experiments.summary import IMPORTED, PARTIAL, RAN, Group, best_at  # noqa: E402
+from rl.experiments.published import PublishedRow
+from rl.experiments.summary import IMPORTED, PARTIAL, RAN, Group, best_at
 
 __all__ = [
     "dense_vs_episodic",
@@ -59,7 +59,7 @@ def learning_curves(groups: Sequence[Group], path: Path, title: str) -> str | No
     drawn = [g for g in groups if g.status in (RAN, PARTIAL, IMPORTED)]
     if not drawn:
         return None
-    figure, axes = plt.subplots(figsize=(7.5, 4.5))
+    figure, axes = plt.subplots(figsize=(9.5, 4.5))
     colours = plt.get_cmap("tab10")
     xs = _grid(drawn)
     bands = False
@@ -75,7 +75,7 @@ def learning_curves(groups: Sequence[Group], path: Path, title: str) -> str | No
             at = sorted((int(k), v) for k, v in group.metrics["mean_best_at"].items())
             axes.plot(
                 [x for x, _ in at], [v for _, v in at], "o--", color=colour,
-                label=f"{task} (n={group.n}, imported means)",
+                label=f"{task} (n={group.n}, imported)",
             )  # fmt: skip
     unit = next((g.metrics.get("budget_unit") for g in drawn if g.metrics), None)
     axes.set_xscale("log")
@@ -84,7 +84,7 @@ def learning_curves(groups: Sequence[Group], path: Path, title: str) -> str | No
     axes.set_ylim(-0.02, 1.05)
     axes.set_title(title)
     axes.grid(alpha=0.3)
-    axes.legend(fontsize=7, ncol=2, loc="lower right")
+    axes.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     _save(figure, path)
     spread = (
         "lines: mean over seeds; shaded: the range over seeds"
@@ -142,6 +142,7 @@ def vae_by_epoch(groups: Sequence[Group], path: Path, title: str) -> str | None:
             axes.plot(epochs, [100 * p[1] for p in curve["execution"]], "s--", color=colour,
                       label=f"{name}: execution")  # fmt: skip
     axes.set_xlabel("epoch")
+    axes.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     axes.set_ylabel("reconstruction on the validation programs (%)")
     axes.set_title(title)
     axes.grid(alpha=0.3)
@@ -155,7 +156,8 @@ def vae_by_latent(
 ) -> str | None:
     """Reconstruction against the latent size, ours beside the paper's."""
     drawn = sorted(
-        (g for g in groups if g.status in (RAN, PARTIAL) and g.metrics), key=lambda g: g.key["latent"]
+        (g for g in groups if g.status in (RAN, PARTIAL) and g.metrics),
+        key=lambda g: g.key["latent"],
     )
     if len(drawn) < 2:
         return None
@@ -177,7 +179,9 @@ def vae_by_latent(
     axes.grid(alpha=0.3)
     axes.legend(fontsize=8)
     _save(figure, path)
-    return f"{title}: reconstruction at the best epoch against the latent size, ours and the paper's."
+    return (
+        f"{title}: reconstruction at the best epoch against the latent size, ours and the paper's."
+    )
 
 
 def dense_vs_episodic(groups: Sequence[Group], path: Path, title: str) -> str | None:

@@ -52,7 +52,10 @@ class PublishedRow:
             )
         else:
             text += "; ran by the authors"
-        details = [f"{self.seeds} seeds" if self.seeds else "", f"budget {self.budget:,}" if self.budget else ""]
+        details = [
+            f"{self.seeds} seeds" if self.seeds else "",
+            f"budget {self.budget:,}" if self.budget else "",
+        ]
         details = [d for d in details if d]
         if details:
             text += f" ({', '.join(details)})"

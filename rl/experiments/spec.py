@@ -138,6 +138,7 @@ class Experiment:
     source: str = ""  # the file's text, kept with the store
     path: str | None = None
     notes: tuple[str, ...] = field(default=())
+    order: int = 0  # where the report puts it (ascending, then by name)
 
     def cells(self) -> Iterator[Cell]:
         """Every cell of the grid, in file order (method, suite, task, budget, seed)."""
@@ -200,7 +201,7 @@ class _Reader:
     def seeds(self, key: str, default: tuple[int, ...] | None) -> tuple[int, ...]:
         if key not in self.table:
             if default is None:
-                raise self.fail(key, "missing (e.g. seeds = \"0-4\")")
+                raise self.fail(key, 'missing (e.g. seeds = "0-4")')
             return default
         value = self.table[key]
         if isinstance(value, str):
@@ -208,7 +209,7 @@ class _Reader:
         if isinstance(value, int) and not isinstance(value, bool):
             value = [value]
         if not (isinstance(value, list) and value):
-            raise self.fail(key, f"expected a string like \"0-7\" or a list of seeds, got {value!r}")
+            raise self.fail(key, f'expected a string like "0-7" or a list of seeds, got {value!r}')
         if any(not isinstance(v, int) or isinstance(v, bool) or v < 0 for v in value):
             raise self.fail(key, f"seeds are non-negative integers, got {value!r}")
         return tuple(dict.fromkeys(value))
@@ -239,7 +240,7 @@ class _Reader:
 
 
 _TOP_KEYS = {"name", "title", "description", "kind", "seeds", "suites", "tasks", "checkpoints"}
-_TOP_KEYS |= {"methods", "models", "data", "notes"}
+_TOP_KEYS |= {"methods", "models", "data", "notes", "order"}
 _METHOD_KEYS = {"label", "method", "budget", "budgets", "config", "seeds", "suites", "tasks"}
 _METHOD_KEYS |= {"compare"}
 _MODEL_KEYS = {"label", "latents", "epochs", "train_programs", "validation_programs"}
@@ -261,7 +262,7 @@ def _method(where: str, table: Any, defaults: dict[str, Any]) -> MethodEntry:
     budgets = read.positive_ints("budget" if "budget" in table else "budgets")
     suites = read.strings("suites", defaults["suites"])
     if not suites:
-        raise read.fail("suites", "name at least one suite (e.g. suites = [\"lelis\"])")
+        raise read.fail("suites", 'name at least one suite (e.g. suites = ["lelis"])')
     tasks = read.strings("tasks", defaults["tasks"])
     for suite in suites:
         names = task_names(suite)  # KarelError for an unknown suite
@@ -334,14 +335,14 @@ def parse_experiment(text: str, where: str = "<experiment>") -> Experiment:
         if not methods:
             raise read.fail("methods", "list at least one [[methods]] entry")
         if "models" in data:
-            raise read.fail("models", "[[models]] belongs to kind = \"vae\" experiments")
+            raise read.fail("models", '[[models]] belongs to kind = "vae" experiments')
     else:
         entries = read.get("models", list)
         models = tuple(_model(f"{where}: models[{i}]", t, defaults) for i, t in enumerate(entries))
         if not models:
             raise read.fail("models", "list at least one [[models]] entry")
         if "methods" in data:
-            raise read.fail("methods", "[[methods]] belongs to kind = \"search\" experiments")
+            raise read.fail("methods", '[[methods]] belongs to kind = "search" experiments')
     return Experiment(
         name=name,
         title=read.get("title", str, name),
@@ -353,6 +354,7 @@ def parse_experiment(text: str, where: str = "<experiment>") -> Experiment:
         data=read.get("data", str, None) if kind == "vae" else None,
         source=text,
         notes=read.strings("notes"),
+        order=read.get("order", int, 0),
     )
 
 

@@ -190,7 +190,8 @@ class Store:
         folder = self.root / "experiments"
         if not folder.is_dir():
             return []
-        return [load_experiment(path) for path in sorted(folder.glob("*.toml"))]
+        found = [load_experiment(path) for path in folder.glob("*.toml")]
+        return sorted(found, key=lambda experiment: (experiment.order, experiment.name))
 
     # -- the index --------------------------------------------------------------------------
 

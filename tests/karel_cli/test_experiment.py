@@ -1,0 +1,99 @@
+"""`karel experiment`: a tiny grid on the local backend and on Ray, status and the report."""
+
+from __future__ import annotations
+
+import base64
+import json
+from pathlib import Path
+
+import pytest
+
+from karel_cli import main
+from rl.experiments import Store
+
+TINY = """
+name = "tiny"
+title = "A tiny grid"
+seeds = "0-1"
+suites = ["lelis"]
+tasks = ["StairClimber", "Maze"]
+checkpoints = [10, 100]
+
+[[methods]]
+label = "HC"
+method = "hc"
+budget = 200
+compare = ["carvalho2024-hc", "carvalho2024-hc-median"]
+
+[[methods]]
+label = "random"
+method = "random"
+budget = 60
+seeds = [0]
+"""
+
+
+def _results(store: Path) -> dict[str, tuple[float, int]]:
+    return {
+        r["cell"]["id"]: (r["metrics"]["final_return"], r["metrics"]["evaluations"])
+        for r in Store(store).done_records()
+    }
+
+
+@pytest.fixture
+def grid(tmp_path: Path) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY, encoding="utf-8")
+    return path
+
+
+def test_run_status_and_report_on_the_local_backend(grid, tmp_path, capsys) -> None:
+    store = tmp_path / "store"
+    assert main(["experiment", "status", str(grid), "--store", str(store)]) == 0
+    listing = capsys.readouterr()
+    assert listing.out.count("missing") == 6 and "0 done" in listing.err
+    args = ["experiment", "run", str(grid), "--store", str(store), "--workers", "2"]
+    assert main([*args, "--no-progress"]) == 0
+    assert "6 cells ran" in capsys.readouterr().err
+    assert main(["experiment", "status", str(grid), "--store", str(store), "--summary"]) == 0
+    assert "6 done, 0 running, 0 interrupted, 0 missing" in capsys.readouterr().err
+    assert main([*args, "--no-progress"]) == 0  # nothing left to run
+    assert "0 cells ran" in capsys.readouterr().err
+    rows = Store(store).query("SELECT method, task, seed, final_return FROM cells ORDER BY id")
+    assert len(rows) == 6 and {r["method"] for r in rows} == {"hc", "random"}
+    frame = Store(store).frame()
+    assert len(frame) == 6 and set(frame["suite"]) == {"lelis"}
+
+    out = tmp_path / "report"
+    assert main(["experiment", "report", str(store), "--out", str(out)]) == 0
+    markdown = (out / "results.md").read_text(encoding="utf-8")
+    assert "## A tiny grid" in markdown
+    assert "paper: HC, final return [1]" in markdown and "(n=2)" in markdown
+    assert "Carvalho et al. 2024" in markdown and "ran by the authors" in markdown
+    figures = sorted((out / "figures").glob("*.png"))
+    assert {f.name for f in figures} >= {"tiny-hc-lelis-200-curves.png",
+                                         "tiny-hc-lelis-200-to-solve.png"}  # fmt: skip
+    page = (out / "results.html").read_text(encoding="utf-8")
+    embedded = page.split("data:image/png;base64,")[1].split("'")[0]
+    assert base64.b64decode(embedded)[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "figures/" not in page  # the HTML stands alone
+
+
+def test_the_ray_backend_runs_the_same_cells(grid, tmp_path, capsys) -> None:
+    pytest.importorskip("ray", reason="the ray backend needs pip install 'karel-prl[ray]'")
+    local, remote = tmp_path / "local", tmp_path / "ray"
+    assert main(["experiment", "run", str(grid), "--store", str(local), "--no-progress"]) == 0
+    args = ["experiment", "run", str(grid), "--store", str(remote), "--no-progress"]
+    assert main([*args, "--backend", "ray", "--workers", "2"]) == 0
+    assert _results(remote) == _results(local) and len(_results(local)) == 6
+    record = next(Store(remote).done_records())
+    assert record["provenance"]["backend"] == "ray"
+    assert json.loads((remote / "cells" / record["cell"]["id"] / "curve.json").read_text())
+
+
+def test_bad_usage_is_refused(grid, tmp_path, capsys) -> None:
+    store = str(tmp_path / "store")
+    assert main(["experiment", "run", str(grid), "--store", store, "--address", "x:1"]) == 2
+    assert "--backend ray" in capsys.readouterr().err
+    assert main(["experiment", "run", str(tmp_path / "none.toml"), "--store", store]) == 2
+    assert main(["experiment", "report", str(tmp_path / "nothing")]) == 2

@@ -1,0 +1,197 @@
+"""Experiment files, the results store, resuming cells, importing and the shipped experiments."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from karel_lang.errors import KarelError
+from rl.evaluate import Evaluator
+from rl.experiments import CellState, RunOptions, Store, load_experiment, parse_experiment
+from rl.experiments.backends import run_cells
+from rl.experiments.importer import import_benchmarks
+from rl.experiments.published import published_rows
+from rl.experiments.report import build_report
+from rl.experiments.summary import IMPORTED, MISSING, PARTIAL, RAN, groups
+from synth.runner import RunSpec, run_search
+
+ROOT = Path(__file__).resolve().parents[2]
+
+TINY = """
+name = "tiny"
+seeds = "0-1"
+suites = ["lelis"]
+tasks = ["StairClimber", "Maze"]
+checkpoints = [10, 100]
+
+[[methods]]
+label = "HC"
+method = "hc"
+budget = 200
+compare = ["carvalho2024-hc"]
+"""
+
+
+def test_cells_cover_the_grid_with_stable_unique_ids() -> None:
+    text = TINY + '\n[[methods]]\nmethod = "random"\nbudgets = [50, 80]\nseeds = [3]\n'
+    experiment = parse_experiment(text)
+    cells = list(experiment.cells())
+    assert len(cells) == 2 * 2 + 2 * 2 * 1  # HC: tasks x seeds; random: tasks x budgets
+    assert len({cell.id for cell in cells}) == len(cells)
+    assert [c.id for c in parse_experiment(text).cells()] == [c.id for c in cells]
+    first = cells[0]
+    assert first.params == {
+        "method": "hc", "suite": "lelis", "task": "StairClimber", "budget": 200, "seed": 0,
+        "config": {},
+    }  # fmt: skip
+    assert first.id.startswith("hc_lelis_StairClimber_b200_s0_")
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (('method = "hc"', 'method = "hcc"'), "did you mean"),
+        (("budget = 200", "budget = 0"), "positive"),
+        (('seeds = "0-1"', 'seeds = "x"'), "not a seed"),
+        (('tasks = ["StairClimber", "Maze"]', 'tasks = ["Mazes"]'), "not a task"),
+        (("checkpoints", "checkpointz"), "unknown key"),
+        (('name = "tiny"', 'name = "a b"'), "name"),
+    ],
+)
+def test_bad_experiment_files_say_what_is_wrong(change, message) -> None:
+    with pytest.raises(KarelError, match=message):
+        parse_experiment(TINY.replace(*change), "tiny.toml")
+
+
+def _stopped_run(store: Store, cell) -> None:
+    """Leave the cell as a killed worker would: a checkpoint and no done.json."""
+    evaluator = Evaluator(cell.params["task"], "lelis")
+    spec = RunSpec("hc", evaluator.search_problem(), cell.params["budget"], cell.seed, {})
+    directory = store.cell_dir(cell.id)
+    run_search(spec, evaluator, out_dir=directory / "run", progress=False, stop_after_steps=1)
+
+
+def test_interrupted_cell_resumes_to_the_uninterrupted_result(tmp_path) -> None:
+    experiment = parse_experiment(TINY)
+    cells = [c for c in experiment.cells() if c.params["task"] == "StairClimber"]
+    store, fresh = Store(tmp_path / "a"), Store(tmp_path / "b")
+    _stopped_run(store, cells[0])
+    assert store.state(cells[0]) == CellState.INTERRUPTED
+    assert store.read_done(cells[0].id) is None  # a checkpoint never counts as done
+    options = RunOptions(workers=1, progress=False)
+    assert run_cells(store, cells, options).ran == 2
+    run_cells(fresh, cells, options)
+    for cell in cells:
+        resumed, straight = store.read_done(cell.id), fresh.read_done(cell.id)
+        assert resumed["metrics"]["final_return"] == straight["metrics"]["final_return"]
+        assert resumed["metrics"]["evaluations"] == straight["metrics"]["evaluations"]
+        assert store.state(cell) == CellState.DONE
+        assert (store.cell_dir(cell.id) / "best.karel").read_text().startswith("DEF run")
+    provenance = store.read_done(cells[0].id)["provenance"]
+    assert provenance["host"] == socket.gethostname()
+    assert provenance["packages"]["numpy"]
+    assert "git_commit" in provenance
+    # Done cells are not run again.
+    assert run_cells(store, cells, options).ran == 0
+
+
+def test_half_written_and_stale_cells_do_not_count(tmp_path) -> None:
+    experiment = parse_experiment(TINY)
+    cell = next(experiment.cells())
+    store = Store(tmp_path)
+    folder = store.cell_dir(cell.id)
+    folder.mkdir(parents=True)
+    (folder / "done.json").write_text('{"cell": ', encoding="utf-8")  # cut short
+    assert store.state(cell) == CellState.MISSING
+    (folder / "done.json").unlink()
+    dead = {"host": socket.gethostname(), "pid": 2**22 + 12345, "since": "x"}
+    (folder / "running.json").write_text(json.dumps(dead), encoding="utf-8")
+    assert store.state(cell) == CellState.MISSING
+    alive = {**dead, "pid": os.getpid()}
+    (folder / "running.json").write_text(json.dumps(alive), encoding="utf-8")
+    assert store.state(cell) == CellState.RUNNING
+    assert store.reindex() == 0
+
+
+def test_imported_summaries_reproduce_the_benchmark_files(tmp_path) -> None:
+    store = Store(tmp_path / "store")
+    count = import_benchmarks(
+        store, ROOT / "benchmarks/results", (ROOT / "synth/vae/pretrained/hprl-64",), ROOT
+    )
+    assert count == 8 * 10 + 5 + 1  # eight search grids of 10 tasks, 5 latents, the model
+    source = json.loads((ROOT / "benchmarks/results/search_lelis_hc.json").read_text())
+    expected = {row["task"]: row for row in source["rows"]}
+    entries = groups(store, load_experiment(ROOT / "experiments/lelis-carvalho.toml"))
+    hc = [g for g in entries if g.label == "HC"]
+    assert {g.status for g in hc} == {IMPORTED}
+    for group in hc:
+        row = expected[group.key["task"]]
+        assert (group.mean, group.std, group.n) == (row["final_mean"], row["final_std"], 8)
+        assert "benchmarks/results/search_lelis_hc.json" in group.source
+    assert {g.status for g in entries if g.label == "SHC"} == {MISSING}
+    vae = groups(store, load_experiment(ROOT / "experiments/table4-latent.toml"))
+    assert [g.status for g in vae] == [RAN] * 6
+    shipped = vae[-1]
+    assert shipped.curves[0]["points"][-1] == [5, 0.8984]
+    rows = store.query("SELECT COUNT(*) AS n FROM cells WHERE kind = 'aggregate'")
+    assert rows == [{"n": 80}]
+
+
+def test_partial_groups_say_how_many_seeds(tmp_path) -> None:
+    experiment = parse_experiment(TINY)
+    cells = [c for c in experiment.cells() if c.params["task"] == "Maze"][:1]
+    store = Store(tmp_path)
+    run_cells(store, cells, RunOptions(workers=1, progress=False))
+    entries = {g.key["task"]: g for g in groups(store, experiment)}
+    assert entries["Maze"].status == PARTIAL and (entries["Maze"].n, entries["Maze"].expected) == (
+        1,
+        2,
+    )
+    assert entries["StairClimber"].status == MISSING
+    store.save_experiment(experiment)
+    build_report(store, tmp_path / "report")
+    text = (tmp_path / "report" / "results.md").read_text(encoding="utf-8")
+    assert "(n=1 of 2)" in text
+    assert "\nStairClimber | missing |" in text
+
+
+def test_every_shipped_experiment_parses_and_compares_with_known_rows() -> None:
+    rows = published_rows()
+    files = sorted((ROOT / "experiments").glob("*.toml"))
+    assert {f.stem for f in files} >= {
+        "lelis-carvalho", "hprl-tables-1-2", "table4-latent", "dense-vs-episodic",
+    }  # fmt: skip
+    for path in files:
+        experiment = load_experiment(path)
+        assert experiment.name == path.stem
+        assert list(experiment.cells())
+        for entry in (*experiment.methods, *experiment.models):
+            for row_id in entry.compare:
+                assert row_id in rows, f"{path.name}: unknown published row {row_id}"
+
+
+def test_published_numbers_name_their_sources() -> None:
+    data = tomllib.loads((ROOT / "rl/experiments/published.toml").read_text(encoding="utf-8"))
+    rows = published_rows()
+    assert len(rows) == len(data["rows"])
+    for row in rows.values():
+        assert row.paper and row.table and row.row and row.values
+        assert row.provenance in ("ran", "copied")
+    leaps = rows["hprl-leaps"]
+    assert leaps.provenance_of("Maze") == "copied" and leaps.provenance_of("DoorKey") == "ran"
+    assert rows["carvalho2024-hc-median"].value("Seeder") == 16723
+
+
+def test_the_committed_report_is_generated_from_the_committed_store(tmp_path) -> None:
+    store_copy = tmp_path / "results"
+    shutil.copytree(ROOT / "results", store_copy)
+    build_report(Store(store_copy), tmp_path / "docs", shown_store="results")
+    generated = (tmp_path / "docs" / "results.md").read_text(encoding="utf-8")
+    committed = (ROOT / "docs" / "results.md").read_text(encoding="utf-8")
+    assert generated == committed, "regenerate: karel experiment report results --out docs"
