@@ -367,7 +367,6 @@ def build_report(
     """Write OUT/results.md, OUT/results.html and OUT/figures/*.png; the files written.
     `shown_store` is how the report names the store (default: its path)."""
     folder = Path(out)
-    store.reindex()
     experiments = store.experiments()
     doc = _Doc()
     doc.heading(1, title)

@@ -45,6 +45,7 @@ from tqdm import tqdm
 from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_bytes
 from karel_lang.interpreter import Termination, run_batch
+from karel_lang.interpreter.from_tokens import compile_ids
 from karel_lang.semantics import Semantics
 from karel_lang.vocab import decode
 from synth.vae.checkpoint import (
@@ -135,7 +136,9 @@ class ReconstructionMetrics:
 
 
 def _execution_matches(program_ids: np.ndarray, data: DemoSet, row: int, rules: Semantics) -> bool:
-    program = decode(program_ids, data.vocab)
+    # The ids compile straight to the interpreter's code; only ids that are no program (which
+    # the decoding masks rule out) go through `decode`, which raises the syntax error.
+    program = compile_ids(program_ids, data.vocab) or decode(program_ids, data.vocab)
     result = run_batch(program, data.start_states(row), rules, trace=True)
     assert result.traces is not None
     if (result.reasons != int(Termination.FINISHED)).any():
@@ -257,10 +260,14 @@ def _tensorboard(directory: Path) -> Any:
     return SummaryWriter(log_dir=str(directory / "tensorboard"))
 
 
+# Training settings a resumed run may change: how long it trains, and where and how fast.
+RESUME_FREE_SETTINGS = ("epochs", "threads", "eval_batch", "checkpoint_minutes", "device")
+
+
 def _comparable(config: TrainConfig) -> dict[str, Any]:
     """The settings a resumed run must share with the stored one (epochs may grow)."""
     values = dataclasses.asdict(config)
-    for free in ("epochs", "threads", "eval_batch", "checkpoint_minutes", "device"):
+    for free in RESUME_FREE_SETTINGS:
         values.pop(free)
     return values
 
@@ -355,7 +362,8 @@ def train_vae(
             optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(),
             generator=generator.get_state(), epoch=at_epoch, step=at_step, elapsed=seconds,
             partial=partial, history=history, best_epoch=best_epoch,
-            train_config=_comparable(config), data=data_info,
+            train_config=_comparable(config), run_config=dataclasses.asdict(config),
+            data=data_info,
         )  # fmt: skip
 
     steps_per_epoch = math.ceil(len(train) / config.batch_size)

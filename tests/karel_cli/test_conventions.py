@@ -131,3 +131,38 @@ def test_output_paths_that_cannot_be_written_are_one_line_errors(tmp_path: Path,
 def test_writing_to_a_device_writes_through_it(capfd) -> None:
     assert main(["world", "random", "-o", "/dev/stdout"]) == EXIT_OK
     assert "*" in capfd.readouterr().out
+
+
+def test_fmt_check_and_write_leave_files_with_comments_alone(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "commented.karel"
+    text = "DEF run m(   move  # forward\n m)\n"
+    path.write_text(text)
+    assert main(["fmt", str(path)]) == EXIT_OK
+    assert "#" not in capsys.readouterr().out
+    for flag in ("--check", "--write"):
+        assert main(["fmt", flag, str(path)]) == EXIT_BAD_INPUT
+        assert "has comments" in capsys.readouterr().err
+    assert path.read_text() == text
+
+
+def test_quiet_and_verbose_set_the_log_level(tmp_path: Path, capsys) -> None:
+    import logging
+
+    argv = ["search", "--task", "Maze", "--suite", "lelis", "--budget", "300", "--seeds",
+            "1-2", "--workers", "1", "--no-progress"]  # fmt: skip
+    assert main(argv) == EXIT_OK
+    assert "seed 1: return" in capsys.readouterr().err  # a status line, logged at INFO
+    assert main(["-q", *argv]) == EXIT_OK
+    assert capsys.readouterr().err == ""
+    assert main(["-v", "tasks"]) == EXIT_OK
+    assert logging.getLogger("karel_cli").level == logging.DEBUG
+    with pytest.raises(SystemExit):
+        main(["-q", "-v", "tasks"])
+
+
+def test_a_shell_completion_script_names_the_commands(capsys) -> None:
+    with pytest.raises(SystemExit) as stop:
+        main(["--print-completion", "bash"])
+    assert stop.value.code == 0
+    script = capsys.readouterr().out
+    assert "complete" in script and "search" in script and "train-vae" in script
