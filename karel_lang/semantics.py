@@ -5,14 +5,36 @@ call budget is counted, whether a repeating WHILE loop ends the run). `Semantics
 these choices once, as one frozen value, so that the reference interpreter, the compiled core,
 the tasks and the CLI all run the same rules, and a result can say which rules produced it.
 
-Counting rules shared by every setting:
+Two budget rules (`Counting`):
 
-- A *call* is one executed action or one condition evaluation; `REPEAT` and `not` are free.
-- The call that crosses `max_calls` (call number `max_calls + 1`) still takes effect and then the
-  run ends with reason BUDGET: a condition still yields its value, an action still runs, except a
-  `move`, which does not move; under `blocked_move=turn_around` it turns the agent 180° instead
-  (the lelis reference: the budget marks the world as crashed before the action runs, and a
-  crashed world never moves but still performs the LEAPS turn-around).
+- `calls` (lelis): a *call* is one executed action or one condition evaluation; `REPEAT` and
+  `not` are free. The call that crosses `max_calls` (call number `max_calls + 1`) still takes
+  effect and then the run ends with reason BUDGET: a condition still yields its value, an action
+  still runs, except a `move`, which does not move; under `blocked_move=turn_around` it turns the
+  agent 180° instead (the lelis reference: the budget marks the world as crashed before the
+  action runs, and a crashed world never moves but still performs the LEAPS turn-around).
+- `statements` (the `karel_env/dsl/dsl_parse.py` executor LEAPS and HPRL run, `MAX_FUNC_CALL`
+  220 and 500): a counter n starts at 0 and every node of the executor's parse tree first
+  *checks* it (n > max_calls ends the run, reason BUDGET, before the node does anything) and
+  then, for most nodes, adds one. The tree is the reference parser's: a body of k statements is
+  a left-nested chain of k-1 `stmt stmt` pairs, every statement, pair and the program is
+  wrapped in a `stmt` node, and the nodes cost (check, then add):
+  program +1; `stmt` wrapper +1; pair +1, and it checks again between its two halves; IF,
+  IFELSE, WHILE +1 each, then their condition checks without adding (a WHILE's condition
+  checks again before every later evaluation); REPEAT +1; an action checks and adds nothing
+  (its wrapper paid). So a lone action costs 1, a WHILE's iteration costs its body's cost, and
+  the budget-crossing node never runs.
+
+Marker rules (`MarkerRule`):
+
+- `refuse` (lelis, LEAPS): `putMarker` on a cell holding `marker_cap` or more and `pickMarker`
+  on an empty cell are invalid (nothing, or a crash, per `invalid_marker`). LEAPS holds at most
+  9 markers per cell, so its preset has `marker_cap=9`.
+- `clip` (HPRL's `karel_option*.py`): the acted cell's count becomes clip(count ± 1, 0,
+  `marker_cap`); never invalid, so never a crash. `putMarker` on a 2-marker cell under cap 1
+  leaves 1. The other cells are untouched (an action only ever changes its own cell).
+
+Shared by every setting:
 - `max_actions` ends the run right after the action that brings the count to `max_actions`.
 - With the loop detector on, a WHILE loop ends the run when the state at the start of one of its
   iterations (after its condition returned true: agent cell, direction and all marker counts;
@@ -31,7 +53,12 @@ import numpy as np
 from karel_lang.config import option
 from karel_lang.errors import KarelValueError
 
-__all__ = ["PRESETS", "BlockedMove", "InvalidMarker", "Semantics"]
+__all__ = ["HPRL_PAPER_ACTION_CAP", "PRESETS", "BlockedMove", "Counting", "InvalidMarker",
+           "MarkerRule", "Semantics"]
+
+HPRL_PAPER_ACTION_CAP = 100
+"""The paper's "a sub-program stops after 100 actions" (HPRL, ICML 2023), which HPRL's code
+does not do; `Semantics.hprl(max_actions=HPRL_PAPER_ACTION_CAP)` restores it."""
 
 # Largest marker count a cell can hold: markers are int16.
 _MAX_MARKER_CAP = int(np.iinfo(np.int16).max)
@@ -57,9 +84,30 @@ class InvalidMarker(enum.StrEnum):
     """The run ends with reason CRASH; the world is unchanged."""
 
 
+class Counting(enum.StrEnum):
+    """How the call budget is counted (see the module docstring)."""
+
+    CALLS = "calls"
+    """Actions plus condition evaluations; the crossing call still takes effect (lelis)."""
+    STATEMENTS = "statements"
+    """The LEAPS / HPRL `dsl_parse.py` executor's counter over its parse tree; the crossing
+    node never runs."""
+
+
+class MarkerRule(enum.StrEnum):
+    """What `pickMarker` / `putMarker` do at the ends of the count range."""
+
+    REFUSE = "refuse"
+    """Put at (or above) the cap and pick on 0 are invalid (lelis, LEAPS)."""
+    CLIP = "clip"
+    """The acted cell's count becomes clip(count ± 1, 0, cap); never invalid (HPRL)."""
+
+
 # The integer codes the compiled core reads (see `Semantics.packed`).
 _BLOCKED_CODES = {BlockedMove.TURN_AROUND: 0, BlockedMove.CRASH: 1, BlockedMove.NOTHING: 2}
 _INVALID_CODES = {InvalidMarker.NOTHING: 0, InvalidMarker.CRASH: 1}
+_COUNTING_CODES = {Counting.CALLS: 0, Counting.STATEMENTS: 1}
+_MARKER_CODES = {MarkerRule.REFUSE: 0, MarkerRule.CLIP: 1}
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,12 +128,14 @@ class Semantics:
         choices=tuple(InvalidMarker),
     )
     marker_cap: int = option(
-        10, "most markers a cell can hold; putMarker there is invalid (lelis 10, hprl 1 or 2)"
+        10,
+        "most markers a cell can hold; putMarker there is invalid or clipped (lelis 10, "
+        "leaps 9, hprl 1 or 2)",
     )
     max_calls: int = option(
         10_000,
-        "call budget per (sub-)program: actions + condition evaluations; the crossing call "
-        "still runs, then the run ends",
+        "call budget per (sub-)program, counted as `counting` says (lelis 10000, leaps 220, "
+        "hprl 500)",
     )
     max_actions: int | None = option(
         None, "actions per (sub-)program after which the run ends (None: no limit; hprl 100)"
@@ -94,6 +144,18 @@ class Semantics:
         True,
         "end the run when a WHILE loop starts an iteration in a state it has started one in "
         "before (lelis)",
+    )
+    counting: Counting = option(  # noqa: RUF009 - option() wraps dataclasses.field
+        Counting.CALLS,
+        "budget rule: calls (actions + conditions, the crossing call still runs; lelis) or "
+        "statements (the LEAPS/HPRL dsl_parse executor's counter; the crossing node never runs)",
+        choices=tuple(Counting),
+    )
+    marker_rule: MarkerRule = option(  # noqa: RUF009 - option() wraps dataclasses.field
+        MarkerRule.REFUSE,
+        "refuse (put at the cap / pick on 0 are invalid; lelis, leaps) or clip (the acted "
+        "cell's count becomes clip(count +- 1, 0, cap), never invalid; hprl)",
+        choices=tuple(MarkerRule),
     )
     # The integer form the compiled core reads; derived, so not part of equality or hashing.
     packed: np.ndarray = dataclasses.field(init=False, repr=False, compare=False, hash=False)
@@ -112,6 +174,13 @@ class Semantics:
                 f"invalid_marker must be one of {', '.join(InvalidMarker)}, "
                 f"got {self.invalid_marker!r}"
             ) from None
+        for name, kind in (("counting", Counting), ("marker_rule", MarkerRule)):
+            try:
+                object.__setattr__(self, name, kind(getattr(self, name)))
+            except ValueError:
+                raise KarelValueError(
+                    f"{name} must be one of {', '.join(kind)}, got {getattr(self, name)!r}"
+                ) from None
         object.__setattr__(
             self, "marker_cap", _check_int("marker_cap", self.marker_cap, 1, _MAX_MARKER_CAP)
         )
@@ -133,6 +202,8 @@ class Semantics:
                 self.max_calls,
                 -1 if self.max_actions is None else self.max_actions,
                 int(self.loop_detector),
+                _COUNTING_CODES[self.counting],
+                _MARKER_CODES[self.marker_rule],
             ],
             dtype=np.int64,
         )
@@ -154,30 +225,36 @@ class Semantics:
         )
 
     @classmethod
-    def hprl(cls, marker_cap: int = 1) -> Semantics:
-        """HPRL (ICML 2023): 500 calls and 100 actions per sub-program; cap 1 (2 for TopOff,
-        DoorKey, Seeder). The reference also counts statements as calls; counting actions and
-        conditions is the accepted approximation (SPEC §2)."""
+    def hprl(cls, marker_cap: int = 1, max_actions: int | None = None) -> Semantics:
+        """HPRL (ICML 2023) as its code runs: `dsl_parse.py`'s statement counter with
+        `MAX_FUNC_CALL = 500` per sub-program, markers clipped to the cap (1; 2 for TopOff,
+        DoorKey, Seeder), no action cap. `max_actions=HPRL_PAPER_ACTION_CAP` gives the paper's
+        text's 100-action cap, which the code does not have."""
         return cls(
             blocked_move=BlockedMove.TURN_AROUND,
             invalid_marker=InvalidMarker.NOTHING,
             marker_cap=marker_cap,
             max_calls=500,
-            max_actions=100,
+            max_actions=max_actions,
             loop_detector=False,
+            counting=Counting.STATEMENTS,
+            marker_rule=MarkerRule.CLIP,
         )
 
     @classmethod
     def leaps(cls) -> Semantics:
-        """LEAPS (NeurIPS 2021): its executor's 220-call limit (statements included there),
-        cap 10 (the 16-channel layout's counts 0..10), no loop detector."""
+        """LEAPS (NeurIPS 2021) as its code runs: `dsl_parse.py`'s statement counter with
+        `MAX_FUNC_CALL = 220`, at most 9 markers per cell (`karel.py` refuses a 10th), no loop
+        detector."""
         return cls(
             blocked_move=BlockedMove.TURN_AROUND,
             invalid_marker=InvalidMarker.NOTHING,
-            marker_cap=10,
+            marker_cap=9,
             max_calls=220,
             max_actions=None,
             loop_detector=False,
+            counting=Counting.STATEMENTS,
+            marker_rule=MarkerRule.REFUSE,
         )
 
     @classmethod
@@ -200,7 +277,8 @@ class Semantics:
         return (
             f"blocked_move={self.blocked_move} invalid_marker={self.invalid_marker} "
             f"marker_cap={self.marker_cap} max_calls={self.max_calls} max_actions={actions} "
-            f"loop_detector={'on' if self.loop_detector else 'off'}"
+            f"loop_detector={'on' if self.loop_detector else 'off'} "
+            f"counting={self.counting} marker_rule={self.marker_rule}"
         )
 
 

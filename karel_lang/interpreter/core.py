@@ -67,6 +67,7 @@ from karel_lang.interpreter.compile import (
     OP_LOOP,
     OP_RINIT,
     OP_RNEXT,
+    OP_TICK,
     CompiledProgram,
     compile_program,
 )
@@ -258,6 +259,8 @@ def _execute(
     max_actions = sem[4]
     # Callers pass a one-cell dummy loop memory when no WHILE can use it; never index it.
     detect = sem[5] != 0 and cell_keys.shape[0] == height * width
+    statements = sem[6] != 0
+    clip = sem[7] != 0
     pool_size = pool.shape[0]
     mask = np.uint64(table.shape[0] - 1)
     trace_size = t_actions.shape[0]
@@ -310,8 +313,16 @@ def _execute(
             while True:
                 op = code[pc, 0]
                 if op == OP_ACT:
-                    calls += 1
-                    crossing = calls > max_calls
+                    if statements:
+                        # The executor checks its counter before the action (its wrapper's
+                        # TICK already added); the crossing action never runs.
+                        if calls > max_calls:
+                            reason = _BUDGET
+                            break
+                        crossing = False
+                    else:
+                        calls += 1
+                        crossing = calls > max_calls
                     action = np.int64(code[pc, 1])
                     crashed = False
                     if action == 0:
@@ -329,6 +340,23 @@ def _execute(
                         direction = (direction + 3) % 4
                     elif action == 2:
                         direction = (direction + 1) % 4
+                    elif clip:
+                        # HPRL: the cell's count becomes clip(count +- 1, 0, cap).
+                        old = np.int64(m[row, col])
+                        new = old - 1 if action == 3 else old + 1
+                        if new > marker_cap:
+                            new = marker_cap
+                        if new < 0:
+                            new = 0
+                        if new != old:
+                            m[row, col] = new
+                            snap = -1
+                            if detect:
+                                cell_key = cell_keys[row * width + col]
+                                if new > old:
+                                    marker_hash += np.uint64(new - old) * cell_key
+                                else:
+                                    marker_hash -= np.uint64(old - new) * cell_key
                     elif action == 3:
                         if m[row, col] > 0:
                             m[row, col] -= 1
@@ -388,7 +416,12 @@ def _execute(
                         break
                     pc += 1
                 elif op == OP_COND:
-                    calls += 1
+                    if statements:
+                        if calls > max_calls:  # checked before the condition is evaluated
+                            reason = _BUDGET
+                            break
+                    else:
+                        calls += 1
                     kind = code[pc, 1]
                     if kind == 3:
                         value = m[row, col] > 0
@@ -414,6 +447,16 @@ def _execute(
                         pc += code[pc, 3]
                 elif op == OP_JUMP:
                     pc += code[pc, 3]
+                elif op == OP_TICK:
+                    # a x (check; add one): the run ends at the first check that sees the
+                    # counter over the budget, so with the counter at max_calls + 1 at most.
+                    if calls + code[pc, 2] > max_calls:
+                        if calls <= max_calls:
+                            calls = max_calls + 1
+                        reason = _BUDGET
+                        break
+                    calls += code[pc, 1]
+                    pc += 1
                 elif op == OP_RNEXT:
                     if counters[pc] == 0:
                         pc += code[pc, 3]
@@ -661,6 +704,18 @@ class _EntryPoint:
 _call_kernel = _EntryPoint(_execute)
 
 
+def _for_semantics(
+    program: Program | ComposedProgram | CompiledProgram, semantics: Semantics
+) -> CompiledProgram:
+    """`program` compiled for `semantics`' budget rule (a program compiled for the other rule
+    is compiled again from its AST: the two layouts differ)."""
+    if isinstance(program, CompiledProgram):
+        if program.counting is semantics.counting:
+            return program
+        program = program.program
+    return compile_program(program, semantics.counting)
+
+
 def run_batch(
     program: Program | ComposedProgram | CompiledProgram,
     batch: WorldBatch,
@@ -682,7 +737,7 @@ def run_batch(
         params: int64 (P,) task parameters (default: none).
         trace: also record every step (action, reward, state after it).
     """
-    compiled = program if isinstance(program, CompiledProgram) else compile_program(program)
+    compiled = _for_semantics(program, semantics)
     n_worlds, height, width = batch.walls.shape
     if tstate is None:
         tstate = _EMPTY_TSTATE.get(n_worlds)
@@ -923,6 +978,8 @@ class BoundBatch:
 
     def mean_return(self, compiled: CompiledProgram) -> float:
         """The mean return of `compiled` over the batch (left-to-right sum / worlds)."""
+        if compiled.counting is not self.semantics.counting:
+            compiled = _for_semantics(compiled, self.semantics)
         if compiled.code.shape[0] > self._counters.shape[0]:
             self._bind(np.zeros(2 * compiled.code.shape[0], np.int64), self._memory)
         while True:

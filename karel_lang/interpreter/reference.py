@@ -21,6 +21,13 @@ The rules, in the order they apply to one call:
   Then the task's step rule runs on the updated world and its reward is added to the return.
   The run ends if the action crashed, then if the task said done, then if the action was the
   budget-crossing call, then if it was action number `max_actions` of this sub-program.
+- Under `counting=statements` (the LEAPS / HPRL `dsl_parse.py` executor) there is no call per
+  action or condition; instead `_StatementBuilder` walks the executor's own parse tree (a body
+  is a left-nested chain of `stmt stmt` pairs, every part wrapped in a `stmt` node) and each
+  node checks the counter (over `max_calls`: the run ends, reason BUDGET, before the node does
+  anything) and then adds what that node adds, exactly in the executor's order.
+- Under `marker_rule=clip` (HPRL) pick and put set the cell to clip(count ± 1, 0, cap) and are
+  never invalid.
 - REPEAT n runs its body n times and costs nothing. A WHILE evaluates its condition before
   every iteration (a call each time); when it is true and the loop detector is on, the current
   state (agent row, col, direction, every marker count) is compared with the states this WHILE
@@ -57,8 +64,8 @@ from karel_lang.errors import KarelValueError
 from karel_lang.interpreter.batch import WorldBatch
 from karel_lang.interpreter.hooks import NO_TASK, TaskHook
 from karel_lang.interpreter.results import RunResult, Termination, Trace
-from karel_lang.metrics import depth
-from karel_lang.semantics import BlockedMove, InvalidMarker, Semantics
+from karel_lang.metrics import measure
+from karel_lang.semantics import BlockedMove, Counting, InvalidMarker, MarkerRule, Semantics
 from karel_lang.visitor import Visitor
 from karel_lang.world import DIRECTION_DELTAS, World
 
@@ -86,6 +93,7 @@ class _Episode:
         record: bool,
     ) -> None:
         self.semantics = semantics
+        self.statements = semantics.counting is Counting.STATEMENTS
         self.hook = hook
         self.walls = world.walls.copy()
         self.markers = world.markers.copy()
@@ -128,7 +136,16 @@ class _Episode:
 
     # -- calls -----------------------------------------------------------------------------
 
+    def check(self) -> None:
+        """The statement executor's counter check (`if n > MAX_FUNC_CALL: fail`)."""
+        if self.calls > self.semantics.max_calls:
+            raise _Stop(Termination.BUDGET)
+
     def condition(self, kind: PerceptionKind, negated: bool) -> bool:
+        if self.statements:
+            self.check()
+            value = self.perceive(kind)
+            return not value if negated else value
         self.calls += 1
         value = self.perceive(kind)
         if negated:
@@ -139,8 +156,12 @@ class _Episode:
 
     def act(self, kind: ActionKind) -> None:
         sem = self.semantics
-        self.calls += 1
-        crossing = self.calls > sem.max_calls
+        if self.statements:
+            self.check()
+            crossing = False
+        else:
+            self.calls += 1
+            crossing = self.calls > sem.max_calls
         crashed = False
         row, col, direction = (int(v) for v in self.agent)
         if kind is ActionKind.MOVE:
@@ -162,6 +183,9 @@ class _Episode:
             self.agent[2] = (direction - 1) % 4
         elif kind is ActionKind.TURN_RIGHT:
             self.agent[2] = (direction + 1) % 4
+        elif sem.marker_rule is MarkerRule.CLIP:
+            step = -1 if kind is ActionKind.PICK_MARKER else 1
+            self.markers[row, col] = min(max(int(self.markers[row, col]) + step, 0), sem.marker_cap)
         elif kind is ActionKind.PICK_MARKER:
             if self.markers[row, col] > 0:
                 self.markers[row, col] -= 1
@@ -240,7 +264,12 @@ def _with_recursion_room(run: Callable[..., RunResult]) -> Callable[..., RunResu
 
     @functools.wraps(run)
     def wrapper(program: Program | ComposedProgram, *args: Any, **kwargs: Any) -> RunResult:
-        levels = depth(program) if isinstance(program, Program | ComposedProgram) else 0
+        levels = 0
+        if isinstance(program, Program | ComposedProgram):
+            # Under statement counting a body of k statements is a chain of k - 1 nested
+            # pairs, so a level can hold as many frames as its longest body has statements.
+            measured = measure(program)
+            levels = measured.depth * max(1, measured.longest_sequence)
         needed = _CALLS_PER_LEVEL * levels + sys.getrecursionlimit()
         previous = sys.getrecursionlimit()
         if needed > previous:
@@ -337,6 +366,120 @@ class _Builder(Visitor[Any]):
         raise KarelValueError(f"cannot run a {type(node).__name__} node on its own")
 
 
+class _StatementBuilder(_Builder):
+    """The runners under statement counting: the `dsl_parse.py` executor's tree and counter.
+
+    `seq` is a body as the reference parser builds it: one statement is its `stmt` node; k > 1
+    statements are a `stmt` node around a pair (the first k-1 as a `stmt`, then the last).
+    Every node starts with `episode.check()`; `episode.calls += 1` is the reference's `n + 1`.
+    """
+
+    @staticmethod
+    def seq(body: tuple[Runner, ...]) -> Runner:
+        node = body[0]
+        for last in body[1:]:
+            node = _StatementBuilder.pair(node, last)
+        return node
+
+    @staticmethod
+    def pair(first: Runner, last: Runner) -> Runner:
+        """The `stmt` node around a `stmt stmt` pair (`first` holds the statements before)."""
+
+        def pair(episode: _Episode) -> None:
+            episode.check()  # the stmt wrapper of the pair
+            episode.calls += 1
+            episode.check()  # the pair
+            episode.calls += 1
+            first(episode)
+            episode.check()  # between its halves
+            last(episode)
+
+        return pair
+
+    @staticmethod
+    def stmt(inner: Runner) -> Runner:
+        def wrapper(episode: _Episode) -> None:
+            episode.check()
+            episode.calls += 1
+            inner(episode)
+
+        return wrapper
+
+    def visit_Action(self, node: Action) -> Runner:
+        kind = node.kind
+
+        def action(episode: _Episode) -> None:
+            episode.act(kind)  # checks, adds nothing
+
+        return self.stmt(action)
+
+    def visit_If(self, node: If, cond: CondSpec, body: tuple[Runner, ...]) -> Runner:
+        then = self.seq(body)
+
+        def if_(episode: _Episode) -> None:
+            episode.check()
+            episode.calls += 1
+            if episode.condition(*cond):  # checks, adds nothing
+                then(episode)
+
+        return self.stmt(if_)
+
+    def visit_IfElse(
+        self,
+        node: IfElse,
+        cond: CondSpec,
+        then_body: tuple[Runner, ...],
+        else_body: tuple[Runner, ...],
+    ) -> Runner:
+        then, other = self.seq(then_body), self.seq(else_body)
+
+        def ifelse(episode: _Episode) -> None:
+            episode.check()
+            episode.calls += 1
+            if episode.condition(*cond):
+                then(episode)
+            else:
+                other(episode)
+
+        return self.stmt(ifelse)
+
+    def visit_While(self, node: While, cond: CondSpec, body: tuple[Runner, ...]) -> Runner:
+        slot = self.n_while
+        self.n_while += 1
+        inner = self.seq(body)
+
+        def while_(episode: _Episode) -> None:
+            episode.check()
+            episode.calls += 1
+            while episode.condition(*cond):
+                episode.loop_check(slot)
+                inner(episode)
+
+        return self.stmt(while_)
+
+    def visit_Repeat(self, node: Repeat, body: tuple[Runner, ...]) -> Runner:
+        count = node.count
+        inner = self.seq(body)
+
+        def repeat(episode: _Episode) -> None:
+            episode.check()
+            episode.calls += 1
+            for _ in range(count):
+                inner(episode)
+
+        return self.stmt(repeat)
+
+    def visit_Program(self, node: Program, body: tuple[Runner, ...]) -> Runner:
+        inner = self.seq(body)
+
+        def program(episode: _Episode) -> None:
+            episode.check()
+            episode.calls += 1
+            inner(episode)
+
+        return program
+
+
 @_with_recursion_room
 def run(
     program: Program | ComposedProgram,
@@ -358,7 +501,7 @@ def run(
     # Compile the step rule for the contract's signature before any Python-side call, so the
     # reference calls the very overload the compiled core does (same return-type conversion).
     hook.addresses()
-    builder = _Builder()
+    builder = _StatementBuilder() if semantics.counting is Counting.STATEMENTS else _Builder()
     runners = [builder.visit(sub) for sub in programs]
     tstate_array = np.zeros(0, np.int64) if tstate is None else np.asarray(tstate, np.int64)
     params_array = np.zeros(0, np.int64) if params is None else np.asarray(params, np.int64)

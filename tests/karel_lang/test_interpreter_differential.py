@@ -30,7 +30,7 @@ from karel_lang.interpreter import (
     run_batch,
 )
 from karel_lang.samplers import DatasetSampler, LelisSampler
-from karel_lang.semantics import BlockedMove, InvalidMarker, Semantics
+from karel_lang.semantics import BlockedMove, Counting, InvalidMarker, MarkerRule, Semantics
 from karel_lang.world import World, random_world
 
 # --- test tasks exercising every part of the hook contract -------------------------------------
@@ -74,19 +74,23 @@ TRAIL = TaskHook(_trail, name="trail", mutates_markers=True)
 
 # --- settings ------------------------------------------------------------------------------
 
-CATEGORICAL = list(itertools.product(BlockedMove, InvalidMarker, (False, True)))
+CATEGORICAL = list(
+    itertools.product(BlockedMove, InvalidMarker, (False, True), Counting, MarkerRule)
+)
 
 
 def _semantics(rng: np.random.Generator, index: int) -> Semantics:
     """Setting `index` cycles through every categorical combination; numbers are drawn."""
-    blocked, invalid, detector = CATEGORICAL[index % len(CATEGORICAL)]
+    blocked, invalid, detector, counting, marker_rule = CATEGORICAL[index % len(CATEGORICAL)]
     return Semantics(
         blocked_move=blocked,
         invalid_marker=invalid,
-        marker_cap=int(rng.choice([1, 2, 10])),
+        marker_cap=int(rng.choice([1, 2, 9, 10])),
         max_calls=int(rng.integers(1, 300)),
         max_actions=None if rng.random() < 0.5 else int(rng.integers(1, 60)),
         loop_detector=detector,
+        counting=counting,
+        marker_rule=marker_rule,
     )
 
 

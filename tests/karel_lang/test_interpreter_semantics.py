@@ -25,7 +25,14 @@ from karel_lang.interpreter import (
 )
 from karel_lang.kworld import parse_kworld
 from karel_lang.parser import parse, parse_any
-from karel_lang.semantics import BlockedMove, InvalidMarker, Semantics
+from karel_lang.semantics import (
+    HPRL_PAPER_ACTION_CAP,
+    BlockedMove,
+    Counting,
+    InvalidMarker,
+    MarkerRule,
+    Semantics,
+)
 from karel_lang.world import World
 
 IMPLEMENTATIONS: dict[str, Callable[..., RunResult]] = {
@@ -397,12 +404,22 @@ def test_empty_trace() -> None:
 def test_presets() -> None:
     lelis = Semantics.lelis()
     assert (lelis.max_calls, lelis.marker_cap, lelis.loop_detector) == (10_000, 10, True)
+    assert (lelis.counting, lelis.marker_rule) == (Counting.CALLS, MarkerRule.REFUSE)
     hprl = Semantics.hprl(marker_cap=2)
     assert (hprl.max_calls, hprl.max_actions, hprl.marker_cap, hprl.loop_detector) == (
         500,
-        100,
+        None,
         2,
         False,
+    )
+    assert (hprl.counting, hprl.marker_rule) == (Counting.STATEMENTS, MarkerRule.CLIP)
+    assert Semantics.hprl(max_actions=HPRL_PAPER_ACTION_CAP).max_actions == 100
+    leaps = Semantics.leaps()
+    assert (leaps.max_calls, leaps.marker_cap, leaps.counting, leaps.marker_rule) == (
+        220,
+        9,
+        Counting.STATEMENTS,
+        MarkerRule.REFUSE,
     )
     assert Semantics.preset("leaps") == Semantics.leaps()
     assert Semantics() == Semantics.lelis()
@@ -420,6 +437,8 @@ def test_presets() -> None:
         ({"blocked_move": "bounce"}, "blocked_move must be one of turn_around, crash, nothing"),
         ({"invalid_marker": "ignore"}, "invalid_marker must be one of nothing, crash"),
         ({"loop_detector": "yes"}, "loop_detector must be True or False"),
+        ({"counting": "tokens"}, "counting must be one of calls, statements"),
+        ({"marker_rule": "wrap"}, "marker_rule must be one of refuse, clip"),
     ],
 )
 def test_invalid_semantics(changes: dict, message: str) -> None:
@@ -438,5 +457,5 @@ def test_semantics_pickle_and_replace_keep_the_packed_form() -> None:
     semantics = Semantics.hprl(marker_cap=2).replace(blocked_move=BlockedMove.CRASH)
     restored = pickle.loads(pickle.dumps(semantics))
     assert restored == semantics
-    assert restored.packed.tolist() == semantics.packed.tolist() == [1, 0, 2, 500, 100, 0]
+    assert restored.packed.tolist() == semantics.packed.tolist() == [1, 0, 2, 500, -1, 0, 1, 1]
     assert not semantics.packed.flags.writeable

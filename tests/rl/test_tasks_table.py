@@ -70,7 +70,10 @@ def test_semantics_per_suite():
             assert (sem.max_calls, sem.max_actions, sem.loop_detector) == (10_000, None, True)
             assert sem.marker_cap == 10
         else:
-            assert (sem.max_calls, sem.max_actions, sem.loop_detector) == (500, 100, False)
+            # HPRL's code: dsl_parse.py's statement counter, 500 per sub-program, no action
+            # cap (the paper's 100-action cap is an option), markers clipped to the cap.
+            assert (sem.max_calls, sem.max_actions, sem.loop_detector) == (500, None, False)
+            assert (sem.counting, sem.marker_rule) == ("statements", "clip")
             expected = 2 if spec.name in ("TopOff", "DoorKey", "Seeder") else 1
             assert sem.marker_cap == expected
 
