@@ -20,9 +20,10 @@ Layouts (offsets count instructions):
 Under the statement-counting budget (`Counting.STATEMENTS`, the LEAPS/HPRL `dsl_parse.py`
 executor) the code also carries the executor's counter: `TICK k (k-1)` stands for k
 consecutive "check, add one" steps (a check ends the run, reason BUDGET, when the counter is
-over max_calls): it ends the run when counter + k - 1 > max_calls, else adds k. A body of k statements is the reference's left-nested chain of
-k-1 `stmt stmt` pairs inside `stmt` wrappers, whose checks and additions come before the first
-statement (the checks between the halves of a pair fall on the next statement's own check), so:
+over max_calls): it ends the run when counter + k - 1 > max_calls, else adds k. A body of k
+statements is the reference's left-nested chain of k-1 `stmt stmt` pairs inside `stmt`
+wrappers, whose checks and additions come before the first statement (the checks between the
+halves of a pair fall on the next statement's own check), so:
 
     body of k      TICK 2(k-1) 2k-3 (k >= 2) ; stmt 1 ; ... ; stmt k
     action         TICK 1 0 ; ACT kind                     (ACT checks the counter)
