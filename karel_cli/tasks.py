@@ -35,13 +35,21 @@ def parse_params(items: Sequence[str] | None) -> dict[str, str]:
 
 
 def _evaluator(args: argparse.Namespace):  # -> rl.evaluate.Evaluator (imported lazily)
-    from rl.evaluate import Evaluator
+    from rl.evaluate import Evaluator, resolve_task
 
+    params = parse_params(args.param)
+    semantics = None
+    if args.max_actions is not None:
+        if args.max_actions < 1:
+            raise KarelValueError(f"--max-actions must be at least 1, got {args.max_actions}")
+        task = resolve_task(args.task, args.suite, **params)
+        semantics = task.semantics.replace(max_actions=args.max_actions)
     return Evaluator(
         args.task,
         args.suite,
         seeds=None if args.seeds is None else parse_seeds(args.seeds),
-        **parse_params(args.param),
+        semantics=semantics,
+        **params,
     )
 
 
@@ -141,6 +149,13 @@ def eval_batch(evaluator, path: str, out: TextIO | None = None) -> int:
     return status
 
 
+# How each budget rule counts, for the listing.
+_COUNTED = {
+    "calls": "calls (actions + conditions)",
+    "statements": "statement calls (the LEAPS/HPRL executor's counter)",
+}
+
+
 def _cmd_tasks(args: argparse.Namespace) -> int:
     from rl.tasks import SUITES, TASKS, resolve_suite
 
@@ -149,6 +164,8 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
         spec = SUITES[suite]
         print(f"suite {suite}: {spec.description}")
         print(f"  evaluation: seeds 0..{spec.n_configs - 1}")
+        if spec.budget_note:
+            print(f"  budget: {spec.budget_note}")
         for task in (t for t in TASKS if t.suite == suite):
             sem = task.semantics
             grid = (
@@ -156,9 +173,10 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
                 if task.fixed_grid
                 else f"{task.param('height').default}x{task.param('width').default}"
             )
-            actions = "" if sem.max_actions is None else f", {sem.max_actions} actions"
+            actions = "no action cap" if sem.max_actions is None else f"{sem.max_actions} actions"
+            budget = f"{sem.max_calls} {_COUNTED[sem.counting]}, {actions}"
             print(f"  {task.name:<13} {grid:>6}  cap {task.marker_cap:<2}  {task.summary}")
-            print(f"  {'':<13} {'':>6}  gym {task.gym_id}; budget {sem.max_calls} calls{actions}")
+            print(f"  {'':<13} {'':>6}  gym {task.gym_id}; budget {budget}")
             for p in task.params:
                 print(f"  {'':<13} {'':>6}    {p.name}={p.default}: {p.doc}")
         print()
@@ -209,6 +227,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--seeds",
         default=None,
         help="configurations to use, e.g. 0-9 or 0,3,5 (default: the suite's evaluation set)",
+    )
+    parser.add_argument(
+        "--max-actions",
+        type=int,
+        default=None,
+        metavar="N",
+        help="end each (sub-)program after N actions (e.g. 100, the HPRL paper's cap, which "
+        "HPRL's code does not have; default: the suite's rule, see `karel tasks`)",
     )
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
     parser.set_defaults(handler=_cmd_eval)

@@ -53,8 +53,15 @@ import numpy as np
 from karel_lang.config import option
 from karel_lang.errors import KarelValueError
 
-__all__ = ["HPRL_PAPER_ACTION_CAP", "PRESETS", "BlockedMove", "Counting", "InvalidMarker",
-           "MarkerRule", "Semantics"]
+__all__ = [
+    "HPRL_PAPER_ACTION_CAP",
+    "PRESETS",
+    "BlockedMove",
+    "Counting",
+    "InvalidMarker",
+    "MarkerRule",
+    "Semantics",
+]
 
 HPRL_PAPER_ACTION_CAP = 100
 """The paper's "a sub-program stops after 100 actions" (HPRL, ICML 2023), which HPRL's code

@@ -26,9 +26,9 @@ Where HPRL's code departs from SPEC §3.1 we follow the SPEC, and say so here:
   apartment's left 13 columns.
 - TopOff: markers with probability 0.25 (SPEC; HPRL's code passes its `wall_prob` argument).
   As in HPRL's code the last bottom cell stays empty (`marker_last_cell` changes that).
-- Snake: `putMarker` on a body cell (2 markers, cap 1) leaves it at 2 under the shared
-  semantics (HPRL clips it to 1), and cells where the agent picked or put stay eligible for
-  food (HPRL's one-hot bookkeeping excludes them by accident).
+- Snake: cells where the agent picked or put stay eligible for food (HPRL's one-hot
+  bookkeeping excludes them by accident). (`putMarker` on a 2-marker body cell is clipped to
+  the cap 1, as in HPRL: the suite's semantics clip like HPRL's world.)
 """
 
 from __future__ import annotations

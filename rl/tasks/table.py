@@ -119,6 +119,8 @@ class SuiteSpec:
     # Per-task CEM settings (`karel search --method cem` defaults), and where they come from.
     cem: Mapping[str, CEMSettings]
     cem_source: str
+    # Why the suite's budget is what it is (printed by `karel tasks`).
+    budget_note: str = ""
 
 
 SUITES: Mapping[str, SuiteSpec] = MappingProxyType(
@@ -128,11 +130,19 @@ SUITES: Mapping[str, SuiteSpec] = MappingProxyType(
             preset="hprl",
             n_configs=10,
             description="HPRL (ICML 2023) Karel and Karel-Hard problem sets: progress-delta "
-            "rewards, marker caps 1 (2 for TopOff, DoorKey, Seeder), 500 calls and 100 actions "
-            "per sub-program, mean over 10 configurations; configuration `seed` draws from "
-            "RandomState(seed) in HPRL's generator order",
+            "rewards, marker caps 1 (2 for TopOff, DoorKey, Seeder) with HPRL's clipping, "
+            "HPRL's executor budget of 500 statement calls per sub-program, mean over 10 "
+            "configurations; configuration `seed` draws from RandomState(seed) in HPRL's "
+            "generator order",
+            budget_note="the budget is HPRL's code (karel_env/dsl/dsl_parse.py, MAX_FUNC_CALL "
+            "= 500, every statement, condition and repeat counted) with no action cap: the "
+            "paper's 'a sub-program stops after 100 actions' is not in HPRL's code, and the "
+            "paper's own appendix programs need more (its Maze and Harvester programs score "
+            "1.00 only without it, its CleanHouse program 0.62 against 0.42); "
+            "`karel eval --max-actions 100` or "
+            "Semantics.hprl(max_actions=HPRL_PAPER_ACTION_CAP) applies the paper's cap",
             channels=HPRL_CHANNELS,
-            # HPRL's 5 sub-programs of 100 actions each.
+            # The paper's 5 sub-programs of 100 actions (HPRL's code caps neither).
             max_episode_steps=500,
             cem=_CEM_LEAPS_OURS,
             cem_source="the HPRL paper's LEAPS-ours tables",

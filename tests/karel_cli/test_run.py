@@ -55,8 +55,14 @@ def test_run_semantics_preset_and_overrides(
     args = ["run", str(program), "--world", str(world), "--semantics", "hprl"]
     assert main([*args, "--max-calls", "3", "--blocked-move", "crash"]) == 0
     out = capsys.readouterr().out
-    assert "reason=budget actions=2 calls=4" in out
-    assert "max_calls=3" in out and "blocked_move=crash" in out and "max_actions=100" in out
+    # HPRL's executor counter: the program (1) and its two-statement body (2) reach 3, and
+    # the WHILE's stmt node checks 3, adds one, and the WHILE itself finds 4 > 3.
+    assert "reason=budget actions=0 calls=4" in out
+    assert "max_calls=3" in out and "blocked_move=crash" in out and "max_actions=none" in out
+    assert "counting=statements marker_rule=clip" in out
+    assert main([*args, "--max-calls", "3", "--counting", "calls", "--max-actions", "100"]) == 0
+    out = capsys.readouterr().out
+    assert "reason=budget actions=2 calls=4" in out and "max_actions=100" in out
 
 
 def test_run_reference_agrees(files: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:

@@ -44,6 +44,22 @@ def test_eval_defaults_to_hprl(program_file, capsys):
     assert record["suite"] == "hprl" and len(record["seeds"]) == 10
 
 
+def test_eval_max_actions_applies_the_papers_cap(tmp_path, capsys):
+    # The HPRL-PPO Harvester listing of the paper's appendix needs 133 actions (issue 11).
+    path = tmp_path / "harvester.karel"
+    path.write_text(
+        "DEF run m( REPEAT R=4 r( REPEAT R=4 r( pickMarker turnRight move pickMarker turnRight "
+        "move pickMarker move pickMarker move r) turnRight pickMarker move pickMarker move "
+        "pickMarker move r) m)\n",
+        encoding="utf-8",
+    )
+    assert main(["eval", str(path), "--task", "Harvester", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["mean_return"] == 1.0
+    assert main(["eval", str(path), "--task", "Harvester", "--max-actions", "100", "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["mean_return"] == 0.75 and "max_actions=100" in record["semantics"]
+
+
 def test_eval_batch(tmp_path, capsys):
     path = tmp_path / "programs.txt"
     lines = [WALK, "", "DEF run m( turnLeft m)", "DEF run m( move", "DEF run m( move m)"]
@@ -74,7 +90,7 @@ def test_tasks_listing(capsys):
     out = capsys.readouterr().out
     assert "suite hprl" in out and "suite lelis" in out
     assert "karel-lelis/Snake-v0" in out and "reference_bugs=False" in out
-    assert "sparse=False" in out and "budget 500 calls, 100 actions" in out
+    assert "sparse=False" in out and "budget 500 statement calls" in out and "no action cap" in out
     assert main(["tasks", "--suite", "lelis"]) == 0
     assert "suite hprl" not in capsys.readouterr().out
 

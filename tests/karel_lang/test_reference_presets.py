@@ -75,6 +75,7 @@ def test_while_turn_left_runs_as_the_executor(semantics: Semantics, turns: int) 
 
 # --- differential tests against the oracle ---------------------------------------------------
 
+
 def _oracle_reason(run) -> Termination:
     if run.crashed:
         return Termination.CRASH
