@@ -3,7 +3,18 @@
 Every field is one setting of HPRL's improved generator (NTURobotLearningLab/HPRL
 `karel_env/generator_option_key2door.py`; the defaults are its values) or of how we lay the
 work out in chunks. Where we read the reference differently from SPEC §4's wording, the field
-says so (`token_limit`, `max_calls`, `unchanged`). The content of a dataset depends on every
+says so (`token_limit`, `max_calls`, `unchanged`).
+
+Two modes (`cover_branches`). The default is the mode HPRL's generator really runs:
+`cover_all_branches_in_demos=True` (its flag is declared `type=bool`, so any value given on
+its command line is true): demonstrations run under the branch tracer's executor
+(`dsl_parse_and_trace.py`, 500 statement calls), keep being drawn until they cover every
+branch of the program (a try is kept when it adds coverage, or once all is covered), a
+demonstration may have no action or end where it started, and a program whose 10
+demonstrations do not come together within 100 tries is dropped. `cover_branches=False` is the
+project's earlier recipe (`dsl.run`'s mode of the same script, with the budget counted as
+actions + conditions): every try of 2..50 states whose end state differs from its start is
+kept. The content of a dataset depends on every
 field except `n`, which only says how many programs to keep (a smaller `n` gives a prefix of a
 larger one), and `compression`, which changes the files' bytes only.
 """
@@ -17,7 +28,7 @@ from typing import Any
 
 from karel_lang.config import option
 from karel_lang.errors import KarelValueError
-from karel_lang.semantics import BlockedMove, InvalidMarker, Semantics
+from karel_lang.semantics import BlockedMove, Counting, InvalidMarker, MarkerRule, Semantics
 
 __all__ = ["DatasetConfig", "UnchangedRule"]
 
@@ -76,15 +87,24 @@ class DatasetConfig:
     max_tries: int = option(100, "start states tried per program before it is dropped")
     min_states: int = option(2, "shortest demonstration kept, in states (start state included)")
     max_states: int = option(50, "longest demonstration kept, in states (start state included)")
-    max_calls: int = option(
-        220,
-        "call budget of one demonstration (actions + conditions); a demonstration that exhausts "
-        "it is an error (the reference: 220 statement calls)",
+    cover_branches: bool = option(
+        True,
+        "HPRL's real mode (cover_all_branches_in_demos=True): draw demonstrations until they "
+        "cover every branch, under the tracer's 500-statement budget; --no-cover-branches: "
+        "the earlier recipe (2..50-state demonstrations that change the state, 220 calls)",
+    )
+    max_calls: int | None = option(
+        None,
+        "call budget of one demonstration; a demonstration that exhausts it is an error "
+        "(default: the mode's reference budget: 500 statement calls with cover_branches, as "
+        "dsl_parse_and_trace.py counts; else 220 actions + conditions, the earlier recipe's "
+        "reading of dsl.run's 220 statement calls)",
     )
     unchanged: UnchangedRule = option(  # noqa: RUF009 - option() wraps dataclasses.field
         UnchangedRule.DEMO,
-        "demo: reject each demonstration that leaves the state unchanged (the reference "
-        "generator); program: drop a program only when all its demonstrations do",
+        "without cover_branches: demo: reject each demonstration that leaves the state "
+        "unchanged (the reference generator); program: drop a program only when all its "
+        "demonstrations do (cover_branches has no such rule)",
         choices=tuple(UnchangedRule),
     )
     train_fraction: float = option(0.85, "share of programs in the training split")
@@ -116,7 +136,12 @@ class DatasetConfig:
         _check_int("max_tries", self.max_tries, self.demos)
         _check_int("min_states", self.min_states, 2)
         _check_int("max_states", self.max_states, self.min_states)
-        _check_int("max_calls", self.max_calls, 1)
+        if not isinstance(self.cover_branches, bool):
+            raise KarelValueError(
+                f"cover_branches must be True or False, got {self.cover_branches!r}"
+            )
+        if self.max_calls is not None:
+            _check_int("max_calls", self.max_calls, 1)
         _check_int("compression", self.compression, 0)
         if self.compression > 9:
             raise KarelValueError(f"compression is a gzip level 0..9, got {self.compression}")
@@ -132,21 +157,41 @@ class DatasetConfig:
             )
 
     @property
-    def max_actions(self) -> int:
-        """Actions after which a run can stop: one more than a kept demonstration can have."""
-        return self.max_states
+    def call_budget(self) -> int:
+        """`max_calls`, or the mode's reference budget (500 with cover_branches, else 220)."""
+        if self.max_calls is not None:
+            return self.max_calls
+        return 500 if self.cover_branches else 220
+
+    @property
+    def max_actions(self) -> int | None:
+        """Actions after which a run can stop (without cover_branches: one more than a kept
+        demonstration can have; with it, runs go to the end, their branches count)."""
+        return None if self.cover_branches else self.max_states
 
     def semantics(self) -> Semantics:
         """The execution rules of a demonstration: HPRL's generator world (`karel_option.py`
         with `make_error=True`): a blocked move is an error, pick/put are clipped to 0..1
-        markers, no loop detector. The run stops after `max_states` actions, which already
+        markers, no loop detector. With cover_branches, the tracer's statement counter;
+        without, actions + conditions and a stop after `max_states` actions, which already
         makes the demonstration too long, so stopping there decides exactly what running on
         would."""
+        if self.cover_branches:
+            return Semantics(
+                blocked_move=BlockedMove.CRASH,
+                invalid_marker=InvalidMarker.NOTHING,
+                marker_cap=1,
+                max_calls=self.call_budget,
+                max_actions=None,
+                loop_detector=False,
+                counting=Counting.STATEMENTS,
+                marker_rule=MarkerRule.CLIP,
+            )
         return Semantics(
             blocked_move=BlockedMove.CRASH,
             invalid_marker=InvalidMarker.NOTHING,
             marker_cap=1,
-            max_calls=self.max_calls,
+            max_calls=self.call_budget,
             max_actions=self.max_actions,
             loop_detector=False,
         )

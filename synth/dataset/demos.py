@@ -1,22 +1,16 @@
-"""Recording a program's demonstrations with the compiled interpreter (SPEC §4).
+"""Recording a program's demonstrations (SPEC §4), in one kernel call per program.
 
 For each program the reference generator tries fresh random states one after another until
-`demos` demonstrations succeed or `max_tries` states were tried. A try fails when the run is an
-error (a blocked move, or the call budget exhausted), when its length is outside
-`min_states..max_states` states (start state included), or (`unchanged=demo`, the reference)
-when its end state equals its start state. The program is dropped if fewer than `demos` tries
-succeed.
+`demos` demonstrations are accepted or `max_tries` states were tried, and drops the program if
+fewer are accepted. Which tries are accepted depends on the mode (`DatasetConfig.cover_branches`,
+see `kernel.py`): HPRL's real mode keeps a try when it adds branch coverage (or all branches
+are covered), under the branch tracer's 500-statement budget; the other mode keeps tries of
+`min_states..max_states` states whose end state differs from the start (`unchanged=demo`).
 
-Here the tries run as batches through `karel_lang.interpreter.run_batch` without traces: first
-the next `first_stage` states, then (only if that did not give enough demonstrations) the rest
-of the `max_tries`; a program that can no longer reach `demos` successes stops early. Only the
-chosen states (the first `demos` successes, in order) are then run again with traces. The
-stream of states advances by exactly as many states as the reference would have tried, so the
-staging changes the speed, never the dataset.
-
-The budget counts actions + conditions (the interpreter's rule) where the reference counts
-executed statements; a kept demonstration has at most 49 actions, and on random programs the
-two decide every try alike (`reference.py` restates the reference; the tests compare them).
+`kernel.record_tries` runs the whole trial loop for one program in compiled code, sequentially
+like the reference, recording the accepted tries' states as it goes; `kernel.encode_states`
+writes them in HPRL's layout. The stream of states advances by exactly as many states as the
+reference would have tried (up to the last accepted one, or all `max_tries`).
 
 A demonstration is stored in HPRL's layout: `s_h` the one-hot H×W×8 states (the start state,
 then the state after each action), `a_h` the world action indices (0 move, 1 turnLeft,
@@ -27,25 +21,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from karel_lang.ast import Program
-from karel_lang.interpreter import (
-    CompiledProgram,
-    Termination,
-    WorldBatch,
-    compile_program,
-    run_batch,
-)
-from karel_lang.world import COUNT_CHANNEL_OFFSET, HPRL_CHANNELS, WALL_CHANNEL
+from karel_lang.interpreter import compile_program
+from karel_lang.semantics import Counting
+from karel_lang.world import HPRL_CHANNELS
 from synth.dataset.config import DatasetConfig, UnchangedRule
+from synth.dataset.kernel import STATUS_FOUND, STATUS_USED, encode_states, record_tries
 from synth.dataset.rules import Rejection
-from synth.dataset.worlds import WorldStream, valid_batch
+from synth.dataset.worlds import WorldStream
 
 __all__ = ["DemoRecorder", "Demonstrations"]
-
-_FINISHED = int(Termination.FINISHED)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -64,124 +51,99 @@ class Demonstrations:
     """Start states the reference generator would have tried for them."""
 
 
-@numba.njit(cache=True)
-def _encode(walls, markers, agent, steps_agent, steps_markers, steps_actions, offsets, s_h, a_h):
-    """Write demonstration d's states and actions into `s_h[d]` / `a_h[d]`.
-
-    `walls`, `markers`, `agent`: the D start states; `steps_*`: every executed action and the
-    state after it, demonstration after demonstration (d's are `offsets[d]:offsets[d + 1]`).
-    `s_h` / `a_h` start all-zero.
-    """
-    demos, height, width = walls.shape
-    for d in range(demos):
-        first = offsets[d]
-        for t in range(offsets[d + 1] - first + 1):
-            if t == 0:
-                cells = markers[d]
-                row, col, direction = agent[d, 0], agent[d, 1], agent[d, 2]
-            else:
-                k = first + t - 1
-                cells = steps_markers[k]
-                row, col, direction = steps_agent[k, 0], steps_agent[k, 1], steps_agent[k, 2]
-                a_h[d, t - 1] = steps_actions[k]
-            for y in range(height):
-                for x in range(width):
-                    s_h[d, t, y, x, COUNT_CHANNEL_OFFSET + cells[y, x]] = True
-                    if walls[d, y, x]:
-                        s_h[d, t, y, x, WALL_CHANNEL] = True
-            s_h[d, t, row, col, direction] = True
-
-
 class DemoRecorder:
-    """Records demonstrations for programs, drawing start states from one `WorldStream`."""
+    """Records demonstrations for programs, drawing start states from one `WorldStream`.
 
-    def __init__(self, config: DatasetConfig, stream: WorldStream, *, first_stage: int = 32):
+    `rng` draws the uniform numbers of the branch-coverage mode's coin flip (the reference
+    uses numpy's global generator there); it is only used with `cover_branches`.
+    """
+
+    def __init__(
+        self,
+        config: DatasetConfig,
+        stream: WorldStream,
+        rng: np.random.Generator | None = None,
+    ) -> None:
         self.config = config
         self.stream = stream
         self.semantics = config.semantics()
-        self.first_stage = max(1, min(first_stage, config.max_tries))
+        self.rng = rng if rng is not None else np.random.default_rng(0)
         self.runs = 0
-        """`run_batch` calls made so far (for profiling)."""
+        """Kernel calls made so far (for profiling)."""
+        height, width = config.height, config.width
+        keep = config.max_states + 1
+        self._markers = np.empty((height, width), np.int16)
+        self._agent = np.zeros((config.demos, keep, 3), np.int64)
+        self._cells = np.zeros((config.demos, keep, height, width), np.int16)
+        self._actions = np.zeros((config.demos, keep), np.int8)
+        self._states = np.zeros(config.demos, np.int64)
+        self._picked = np.zeros(config.demos, np.int64)
+        self._status = np.zeros(4, np.int64)
+        self._scratch(64)
+        self._no_uniforms = np.ones(config.max_tries, np.float64)
+
+    def _scratch(self, size: int) -> None:
+        self._counters = np.zeros(size, np.int64)
+        self._slots = np.zeros(size, np.int64)
+        self._seen = np.zeros((size, 2), np.bool_)
 
     def record(self, program: Program) -> Demonstrations | Rejection:
-        """The program's demonstrations, or why it has none (DEMOS, or UNCHANGED)."""
+        """The program's demonstrations, or why it has none (DEMOS, NO_ACTIONS, UNCHANGED)."""
         config = self.config
+        cover = config.cover_branches
         need, tries = config.demos, config.max_tries
-        min_actions, max_actions = config.min_states - 1, config.max_states - 1
-        check_change = config.unchanged is UnchangedRule.DEMO
-        # Compiled once here: passing the AST would hash it for the compile cache on every run.
-        compiled = compile_program(program)
-        chosen: list[np.ndarray] = []
-        found = 0
-        start = 0
-        stages = (self.first_stage, tries) if self.first_stage < tries else (tries,)
-        for stop in stages:
-            batch = self.stream.batch(start, stop)
-            result = run_batch(compiled, batch, self.semantics)
-            self.runs += 1
-            good = (
-                (result.reasons == _FINISHED)
-                & (result.actions >= min_actions)
-                & (result.actions <= max_actions)
-            )
-            if check_change:
-                good &= _changed(batch, result.agent, result.markers)
-            hits = np.flatnonzero(good)
-            chosen.append(hits + start)
-            found += hits.size
-            if found >= need or found + (tries - stop) < need:
-                break
-            start = stop
-        if found < need:
+        code = compile_program(program, self.semantics.counting).code
+        if code.shape[0] > self._counters.shape[0]:
+            self._scratch(2 * code.shape[0])
+        walls, markers, agent = self.stream.peek(tries)
+        uniforms = self.rng.random(tries) if cover else self._no_uniforms
+        status = self._status
+        record_tries(
+            code,
+            self.semantics.counting is Counting.STATEMENTS,
+            self.semantics.max_calls,
+            self.semantics.marker_cap,
+            cover,
+            not cover and config.unchanged is UnchangedRule.DEMO,
+            need,
+            config.min_states,
+            config.max_states,
+            walls,
+            markers,
+            agent,
+            uniforms,
+            self._counters,
+            self._slots,
+            self._seen,
+            self._markers,
+            self._agent,
+            self._cells,
+            self._actions,
+            self._states,
+            self._picked,
+            status,
+        )
+        self.runs += 1
+        if status[STATUS_FOUND] < need:
             self.stream.advance(tries)
             return Rejection.DEMOS
-        picked = np.concatenate(chosen)[:need]
-        used = int(picked[-1]) + 1
-        walls, markers, agent = self.stream.peek(used)
-        selected = valid_batch(walls[picked], markers[picked], agent[picked])
+        used = int(status[STATUS_USED])
         self.stream.advance(used)
-        return self._trace(compiled, selected, used)
-
-    def _trace(
-        self, compiled: CompiledProgram, batch: WorldBatch, tries: int
-    ) -> Demonstrations | Rejection:
-        result = run_batch(compiled, batch, self.semantics, trace=True)
-        self.runs += 1
-        if (
-            self.config.unchanged is UnchangedRule.PROGRAM
-            and not _changed(batch, result.agent, result.markers).any()
-        ):
-            return Rejection.UNCHANGED
-        traces = result.traces
-        assert traces is not None
-        demos, height, width = batch.walls.shape
-        actions = np.array([len(trace) for trace in traces], dtype=np.int64)
-        longest = int(actions.max()) + 1
-        offsets = np.zeros(demos + 1, dtype=np.int64)
-        np.cumsum(actions, out=offsets[1:])
-        s_h = np.zeros((demos, longest, height, width, HPRL_CHANNELS), dtype=bool)
-        a_h = np.zeros((demos, longest - 1), dtype=np.int8)
-        _encode(
-            batch.walls,
-            batch.markers,
-            batch.agent,
-            np.concatenate([trace.agent for trace in traces]),
-            np.concatenate([trace.markers for trace in traces]),
-            np.concatenate([trace.actions for trace in traces]),
-            offsets,
-            s_h,
-            a_h,
-        )
-        states = actions + 1
-        return Demonstrations(
-            s_h=s_h,
-            a_h=a_h,
-            s_h_len=states.astype(np.int16),
-            a_h_len=actions.astype(np.int16),
-            tries=tries,
-        )
-
-
-def _changed(batch: WorldBatch, agent: np.ndarray, markers: np.ndarray) -> np.ndarray:
-    """Per world: does the end state differ from the start state (agent or any marker)?"""
-    return (agent != batch.agent).any(axis=1) | (markers != batch.markers).any(axis=(1, 2))
+        states = self._states
+        if cover and states.max() < 2:
+            return Rejection.NO_ACTIONS
+        picked = self._picked
+        if not cover and config.unchanged is UnchangedRule.PROGRAM:
+            last = states - 1
+            rows = np.arange(need)
+            moved = (self._agent[rows, last] != agent[picked]).any(axis=1)
+            changed = moved | (self._cells[rows, last] != markers[picked]).any(axis=(1, 2))
+            if not changed.any():
+                return Rejection.UNCHANGED
+        longest = int(states.max())
+        height, width = walls.shape[1], walls.shape[2]
+        s_h = np.zeros((need, longest, height, width, HPRL_CHANNELS), dtype=bool)
+        a_h = np.zeros((need, longest - 1), dtype=np.int8)
+        encode_states(walls, picked, self._agent, self._cells, self._actions, states, s_h, a_h)
+        lengths = states.astype(np.int16)
+        return Demonstrations(s_h=s_h, a_h=a_h, s_h_len=lengths, a_h_len=lengths - 1, tries=used)

@@ -143,10 +143,12 @@ class GenerationResult:
     """Programs in the validation split."""
 
 
-def _chunk_seeds(config: DatasetConfig, index: int) -> tuple[Any, Any]:
+def _chunk_seeds(config: DatasetConfig, index: int) -> tuple[Any, Any, Any]:
+    """The chunk's seeds of its programs, start states and coin flips (spawned children are
+    keyed by their index, so the first two are those of the earlier two-stream version)."""
     root = np.random.SeedSequence(config.seed, spawn_key=(_CHUNK_STREAM, index))
-    programs, worlds = root.spawn(2)
-    return programs, worlds
+    programs, worlds, flips = root.spawn(3)
+    return programs, worlds, flips
 
 
 def _data_info(config: DatasetConfig, writer: ChunkWriter) -> dict[str, Any]:
@@ -181,7 +183,7 @@ def generate_chunk(
     directory = Path(directory)
     if known is None:
         known = _known_programs(config, index, directory)
-    program_seed, world_seed = _chunk_seeds(config, index)
+    program_seed, world_seed, flip_seed = _chunk_seeds(config, index)
     sampler = DatasetSampler(
         "hprl", seed=program_seed, max_depth=config.max_depth, max_nesting=config.max_nesting
     )
@@ -192,7 +194,7 @@ def generate_chunk(
         wall_prob=config.wall_prob,
         marker_prob=config.marker_prob,
     )
-    recorder = DemoRecorder(config, stream)
+    recorder = DemoRecorder(config, stream, np.random.default_rng(flip_seed))
     token_id = HPRL.token_to_id
     kept: set[str] = set()
     rejections: Counter[str] = Counter()

@@ -1,4 +1,6 @@
-"""HPRL's demonstration recording, restated in plain Python: the slow oracle of `demos.py`.
+"""HPRL's demonstration recording without branch coverage, restated in plain Python: the slow
+oracle of `demos.py` with `cover_branches=False` (the branch-coverage mode's oracle is the
+tests' restatement of the tracer, `tests/dsl_executor_oracle.py`).
 
 This follows NTURobotLearningLab/HPRL `generator_option_key2door.py` (the trial loop),
 `karel_option.py` (`Karel_world` with `make_error=True`) and `dsl/dsl_base_option_v2.py` /
@@ -233,7 +235,7 @@ def reference_record(
     while len(runs) < config.demos and tries < min(config.max_tries, len(worlds)):
         start = worlds[tries]
         tries += 1
-        run = reference_run(program, start, config.max_calls)
+        run = reference_run(program, start, config.call_budget)
         if run.error is not None:
             continue
         if not config.min_states <= len(run.worlds) <= config.max_states:

@@ -56,6 +56,10 @@ class Rejection(enum.StrEnum):
     """Fewer than `demos` of its `max_tries` start states gave a valid demonstration."""
     UNCHANGED = "unchanged"
     """(`unchanged=program` only) none of its demonstrations changed the state."""
+    NO_ACTIONS = "no_actions"
+    """(`cover_branches` only) every demonstration has one state: the reference drops a
+    program whose longest demonstration is shorter than `min_max_demo_length_for_program`
+    (2)."""
 
 
 _L, _R = ActionKind.TURN_LEFT, ActionKind.TURN_RIGHT

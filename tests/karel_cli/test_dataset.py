@@ -31,7 +31,8 @@ def test_dataset_then_stats(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
         assert word in table
     stats = json.loads(report.read_text())
     assert stats["programs"] == 24 and set(stats["contains"]) == {"IFELSE", "IF", "WHILE", "REPEAT"}
-    assert stats["tokens"]["max"] < 40 and stats["demo_states"]["min"] >= 2
+    # HPRL's branch-coverage mode (the default) keeps demonstrations with no action too.
+    assert stats["tokens"]["max"] < 40 and stats["demo_states"]["min"] >= 1
     assert stats["generator"]["rejections"]
 
 

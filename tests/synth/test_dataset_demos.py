@@ -1,5 +1,7 @@
-"""Demonstration recording: the batched compiled path against HPRL's rules restated in Python,
-hand-made cases of each demonstration rule, and the random start states."""
+"""Demonstration recording without branch coverage (`cover_branches=False`, the earlier recipe):
+the compiled recorder against HPRL's rules restated in Python, hand-made cases of each
+demonstration rule, and the random start states. The branch-coverage mode (the default) is
+tested in test_dataset_cover.py."""
 
 from __future__ import annotations
 
@@ -44,6 +46,7 @@ def _replay(worlds: list[World]) -> WorldStream:
 
 
 def _record(body: str, worlds: list[World], **settings) -> Demonstrations | Rejection:
+    settings.setdefault("cover_branches", False)
     config = DatasetConfig(**settings)
     return DemoRecorder(config, _replay(worlds)).record(_program(body))
 
@@ -144,7 +147,7 @@ def test_unchanged_rule_demo_and_program() -> None:
 
 def test_early_stop_consumes_what_the_reference_tries() -> None:
     stream = _replay([_open_world(1, 3, 0)] * 95 + [_open_world(3, 3, 0)] * 105)
-    recorder = DemoRecorder(DatasetConfig(), stream)
+    recorder = DemoRecorder(DatasetConfig(cover_branches=False), stream)
     assert recorder.record(_program("move")) is Rejection.DEMOS
     assert stream.consumed == 100
     demos = recorder.record(_program("move"))
@@ -162,7 +165,7 @@ def test_replayed_stream_runs_out_with_a_clear_error() -> None:
 
 @pytest.mark.parametrize("unchanged", ["demo", "program"])
 def test_recorder_matches_reference_on_sampled_programs(unchanged: str) -> None:
-    config = DatasetConfig(unchanged=unchanged)
+    config = DatasetConfig(unchanged=unchanged, cover_branches=False)
     sampler = DatasetSampler("hprl", seed=11)
     rng = np.random.default_rng(5)
     kept = rejected = 0

@@ -9,6 +9,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from dsl_executor_oracle import OracleProgram
 
 from karel_lang import parse
 from karel_lang.errors import KarelError
@@ -49,16 +50,60 @@ def test_files_and_manifest(small: Path) -> None:
     assert sorted(split["train"] + split["validation"]) == list(range(45))
 
 
-def test_every_kept_program_obeys_the_rules(small: Path) -> None:
-    texts = (small / PROGRAMS_FILE).read_text().splitlines()
+@pytest.fixture(scope="module")
+def small_plain(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("small_plain")
+    assert (
+        generate_dataset(_SMALL.replace(cover_branches=False), out, progress=False).programs == 45
+    )
+    return out
+
+
+def _replay_oracle(text: str, start: World, cover: bool) -> tuple[tuple[int, ...], list[World]]:
+    """The demonstration's actions and states under the reference executor of the mode."""
+    if not cover:
+        run = reference_run(parse(text), start)
+        assert run.error is None
+        return run.actions, list(run.worlds)
+    oracle = OracleProgram(text, limit=500)
+    worlds = [start]
+    run = oracle.run(start.walls, start.markers, *start.agent, rule="hprl", cap=1,
+                     crash_on_block=True)  # fmt: skip
+    assert run.ok and not run.crashed
+    # The oracle returns the actions; the states follow from them.
+    world = start
+    for action in run.actions:
+        world = _step(world, action)
+        worlds.append(world)
+    return tuple(run.actions), worlds
+
+
+def _step(world: World, action: int) -> World:
+    """One action in HPRL's generator world (no blocked moves occur in a kept demonstration)."""
+    walls, markers = world.walls, world.markers.copy()
+    row, col, direction = world.agent
+    if action == 0:
+        row, col = row + (-1, 0, 1, 0)[direction], col + (0, 1, 0, -1)[direction]
+    elif action in (1, 2):
+        direction = (direction + (3 if action == 1 else 1)) % 4
+    else:
+        markers[row, col] = min(max(int(markers[row, col]) + (1 if action == 4 else -1), 0), 1)
+    return World(walls, markers, row, col, direction)
+
+
+@pytest.mark.parametrize("mode", ["cover", "plain"])
+def test_every_kept_program_obeys_the_rules(mode: str, small: Path, small_plain: Path) -> None:
+    cover = mode == "cover"
+    directory = small if cover else small_plain
+    texts = (directory / PROGRAMS_FILE).read_text().splitlines()
     assert len(texts) == len(set(texts)) == 45
     groups: dict[str, str] = {}
-    for id_file in sorted(small.glob("id_*.txt")):
+    for id_file in sorted(directory.glob("id_*.txt")):
         for line in id_file.read_text().splitlines():
             name, text = line.split(" ", 1)
             groups[name] = text
     assert list(groups.values()) == texts
-    files = {int(p.stem.split("_")[1]): h5py.File(p) for p in small.glob("data_*.hdf5")}
+    files = {int(p.stem.split("_")[1]): h5py.File(p) for p in directory.glob("data_*.hdf5")}
     try:
         for name, text in groups.items():
             group = files[int(name.split("_")[1]) // _SMALL.chunk_size][name]
@@ -73,16 +118,19 @@ def test_every_kept_program_obeys_the_rules(small: Path) -> None:
             assert a_h.dtype == np.int8 and a_h.shape == (10, s_h.shape[1] - 1)
             assert s_len.dtype == a_len.dtype == np.int16
             assert np.array_equal(a_len, s_len - 1) and s_len.max() == s_h.shape[1]
-            assert ((s_len >= 2) & (s_len <= 50)).all()
+            # Cover mode keeps demonstrations of one state (no action) too, not all of them.
+            shortest = 1 if cover else 2
+            assert ((s_len >= shortest) & (s_len <= 50)).all() and s_len.max() >= 2
             assert name.endswith(f"_prog_len_{len(program)}_max_s_h_len_{s_h.shape[1]}")
             for d in range(10):
                 start = World.from_leaps(s_h[d, 0])
-                run = reference_run(parse(text), start)
-                assert run.error is None and run.actions == tuple(a_h[d, : a_len[d]])
-                replayed = np.stack([w.to_leaps(8) for w in run.worlds])
+                actions, worlds = _replay_oracle(text, start, cover)
+                assert actions == tuple(a_h[d, : a_len[d]])
+                replayed = np.stack([w.to_leaps(8) for w in worlds])
                 assert np.array_equal(replayed, s_h[d, : s_len[d]])
                 assert not s_h[d, s_len[d] :].any() and not a_h[d, a_len[d] :].any()
-                assert run.worlds[-1] != start  # unchanged demonstrations are rejected
+                if not cover:
+                    assert worlds[-1] != start  # unchanged demonstrations are rejected
     finally:
         for f in files.values():
             f.close()
