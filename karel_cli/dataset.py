@@ -18,7 +18,11 @@ __all__ = ["register"]
 def _cmd_dataset(args: argparse.Namespace) -> int:
     config = config_from_args(DatasetConfig, args)
     result = generate_dataset(config, args.out, workers=args.workers, progress=not args.no_progress)
-    rate = f" ({result.programs_per_second:.0f} programs/s)" if result.generated else ""
+    rate = (
+        f" ({result.programs_made} programs made, {result.programs_per_second:.0f}/s)"
+        if result.generated
+        else ""
+    )
     print(
         f"{result.programs} programs ({result.train} train / {result.validation} validation) "
         f"in {result.directory}; {len(result.generated)} of {len(result.chunks)} chunks "

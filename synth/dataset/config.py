@@ -16,7 +16,7 @@ project's earlier recipe (`dsl.run`'s mode of the same script, with the budget c
 actions + conditions): every try of 2..50 states whose end state differs from its start is
 kept. The content of a dataset depends on every
 field except `n`, which only says how many programs to keep (a smaller `n` gives a prefix of a
-larger one), and `compression`, which changes the files' bytes only.
+larger one), and `compression` and `reference_groups`, which change the files' bytes only.
 """
 
 from __future__ import annotations
@@ -108,6 +108,12 @@ class DatasetConfig:
         choices=tuple(UnchangedRule),
     )
     train_fraction: float = option(0.85, "share of programs in the training split")
+    reference_groups: bool = option(
+        False,
+        "also write HPRL's per-program HDF5 groups (its own loader reads them; our loader "
+        "reads either way): files only, the content is the same, and about 0.7 ms more per "
+        "program",
+    )
     compression: int = option(
         0,
         "gzip level 1..9 for the s_h arrays (0: none, as the reference; 1 makes files ~4x "
@@ -136,6 +142,10 @@ class DatasetConfig:
         _check_int("max_tries", self.max_tries, self.demos)
         _check_int("min_states", self.min_states, 2)
         _check_int("max_states", self.max_states, self.min_states)
+        if not isinstance(self.reference_groups, bool):
+            raise KarelValueError(
+                f"reference_groups must be True or False, got {self.reference_groups!r}"
+            )
         if not isinstance(self.cover_branches, bool):
             raise KarelValueError(
                 f"cover_branches must be True or False, got {self.cover_branches!r}"
@@ -200,7 +210,7 @@ class DatasetConfig:
         """Every setting that decides the content of the chunks (all but `n` and
         `compression`), recorded in manifests and checked on resume."""
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        del values["n"], values["compression"]
+        del values["n"], values["compression"], values["reference_groups"]
         values["unchanged"] = str(self.unchanged)
         return values
 

@@ -19,13 +19,20 @@ program, named `no_{i}_prog_len_{L}_max_s_h_len_{T}`, holding
 - `s_h_len`  int16 (D,)             states per demonstration
 - `a_h_len`  int16 (D,)             actions per demonstration
 
-and a `data_info` group with the reference's summary fields. Our own `karel_prl` group adds an
-index of the chunk: every program's group name, text, tokens and demonstration lengths, the
-generation settings and counters (so resuming, merging and statistics never open the
-per-program groups), and a compact copy of what a training loop reads, the demonstrations'
-start states (`start_states` uint8 (N, D, H*W*C/8), `np.packbits` of each H×W×C state) and
-actions (`a_h` int8 (N, D, A), zero-padded): about 1 KB a program, so `ProgramDataset`
-batches from memory without opening the groups.
+and a `data_info` group with the reference's summary fields. The per-program groups are written
+only with `reference_groups` (`karel dataset --reference-groups`): HDF5 creates each group and
+dataset as its own object, about 0.1 ms each, which caps a worker near 1,000 programs/s. By
+default the same arrays live only in the index below (`state_bits`), from which the loader
+rebuilds every program's groups exactly; HPRL's own loader needs the groups.
+
+Our own `karel_prl` group adds an index of the chunk: every program's group name, text, tokens
+and demonstration lengths, the generation settings and counters (so resuming, merging and
+statistics never open the per-program groups), and a compact copy of what a training loop reads,
+the demonstrations' start states (`start_states` uint8 (N, D, H*W*C/8), `np.packbits` of each
+H×W×C state) and actions (`a_h` int8 (N, D, A), zero-padded): about 1 KB a program, so
+`ProgramDataset` batches from memory without opening the groups; and every program's full `s_h`,
+bit-packed (`state_bits` uint8, program i's `np.packbits(s_h.reshape(-1))` at `state_offsets[i]:
+state_offsets[i + 1]`, `state_steps` int16 (N,) its T), about 4 KB a program.
 
 Groups and datasets are created through h5py's low-level API (about 4x faster per program than
 `group[name] = array`) with modification times switched off, so a chunk's bytes depend only on
@@ -65,7 +72,7 @@ __all__ = [
 ]
 
 FORMAT = "karel-prl-dataset"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MANIFEST_FILE = "manifest.json"
 PROGRAMS_FILE = "programs.txt"
 SPLIT_FILE = "split.json"
@@ -102,8 +109,11 @@ class ChunkWriter:
     Until `commit`, the final path does not exist, so a chunk is either complete or absent.
     """
 
-    def __init__(self, path: Path, *, compression: int = 0) -> None:
+    def __init__(self, path: Path, *, compression: int = 0, groups: bool = True) -> None:
         self.path = path
+        self._groups = groups
+        self._bits: list[np.ndarray] = []
+        self._steps: list[int] = []
         self._temp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         self._file = h5py.File(self._temp, "w")
         self._gcpl = h5p.create(h5p.GROUP_CREATE)
@@ -137,12 +147,15 @@ class ChunkWriter:
     def add(self, number: int, text: str, tokens: np.ndarray, demos: Demonstrations) -> str:
         """Store one program (int8 token ids) with its demonstrations; returns its group name."""
         name = group_name(number, tokens.shape[0], int(demos.s_h.shape[1]))
-        group = h5g.create(self._file.id, name.encode(), gcpl=self._gcpl)
-        self._dataset(group, b"program", tokens)
-        self._dataset(group, b"s_h_len", demos.s_h_len)
-        self._dataset(group, b"a_h_len", demos.a_h_len)
-        self._dataset(group, b"s_h", demos.s_h, compress=True)
-        self._dataset(group, b"a_h", demos.a_h)
+        if self._groups:
+            group = h5g.create(self._file.id, name.encode(), gcpl=self._gcpl)
+            self._dataset(group, b"program", tokens)
+            self._dataset(group, b"s_h_len", demos.s_h_len)
+            self._dataset(group, b"a_h_len", demos.a_h_len)
+            self._dataset(group, b"s_h", demos.s_h, compress=True)
+            self._dataset(group, b"a_h", demos.a_h)
+        self._bits.append(np.packbits(demos.s_h.reshape(-1)))
+        self._steps.append(int(demos.s_h.shape[1]))
         self.names.append(name)
         self.texts.append(text)
         self.tokens.append(tokens)
@@ -189,6 +202,15 @@ class ChunkWriter:
         packed = index.create_dataset("start_states", data=starts, track_times=False)
         packed.attrs["state_shape"] = np.array(self.state_shape, dtype=np.int64)
         index.create_dataset("a_h", data=actions, track_times=False)
+        offsets = np.zeros(len(self._bits) + 1, dtype=np.int64)
+        np.cumsum([b.shape[0] for b in self._bits], out=offsets[1:])
+        bits = np.concatenate(self._bits) if self._bits else np.zeros(0, dtype=np.uint8)
+        index.create_dataset("state_bits", data=bits, track_times=False)
+        index.create_dataset("state_offsets", data=offsets, track_times=False)
+        index.create_dataset(
+            "state_steps", data=np.array(self._steps, dtype=np.int16), track_times=False
+        )
+        index.attrs["groups"] = json.dumps(self._groups)
         for key, value in attributes.items():
             index.attrs[key] = json.dumps(value, sort_keys=True)
         f.close()

@@ -145,6 +145,7 @@ class ProgramDataset:
         self._tokens = tokens
         self._splits = splits
         self._handles: dict[int, h5py.File] = {}
+        self._packed: dict[int, dict[str, Any]] = {}
         self._compact: dict[int, _Compact] = {}
         self._pid = os.getpid()
 
@@ -208,9 +209,10 @@ class ProgramDataset:
             )
         return int(index)
 
-    def _group(self, index: int) -> h5py.Group:
+    def _group(self, index: int) -> h5py.Group | dict[str, np.ndarray]:
         if self._pid != os.getpid():  # a forked worker: never share the parent's handles
             self._handles = {}
+            self._packed = {}
             self._pid = os.getpid()
         source = self._sources[index]
         handle = self._handles.get(source.file)
@@ -220,10 +222,41 @@ class ProgramDataset:
         try:
             return handle[source.group]
         except KeyError:
+            if source.row >= 0 and INDEX_GROUP in handle and "state_bits" in handle[INDEX_GROUP]:
+                return self._packed_group(source.file, source.row, handle[INDEX_GROUP])
             raise KarelError(
                 f"{self._files[source.file]} has no group {source.group!r}, which its id "
                 "list names; the dataset is incomplete (regenerate or re-download it)"
             ) from None
+
+    def _packed_group(self, file: int, row: int, index: h5py.Group) -> dict[str, np.ndarray]:
+        """Program `row` of a chunk written without per-program groups, rebuilt from the
+        chunk's index exactly as the group would hold it (`layout.py`)."""
+        packed = self._packed.get(file)
+        if packed is None:
+            packed = self._packed[file] = {
+                "bits": index["state_bits"][()],
+                "offsets": index["state_offsets"][()],
+                "steps": index["state_steps"][()],
+                "a_h": index["a_h"][()],
+                "s_h_len": index["s_h_len"][()],
+                "tokens": index["tokens"][()],
+                "token_lengths": index["token_lengths"][()],
+                "shape": tuple(int(v) for v in index["start_states"].attrs["state_shape"]),
+            }
+        lengths = packed["s_h_len"][row].astype(np.int16)
+        steps = int(packed["steps"][row])
+        demos = lengths.shape[0]
+        shape = (demos, steps, *packed["shape"])
+        begin, end = packed["offsets"][row], packed["offsets"][row + 1]
+        bits = np.unpackbits(packed["bits"][begin:end], count=int(np.prod(shape)))
+        return {
+            "program": packed["tokens"][row, : packed["token_lengths"][row]].copy(),
+            "s_h": bits.astype(bool).reshape(shape),
+            "a_h": packed["a_h"][row, :, : steps - 1].copy(),
+            "s_h_len": lengths,
+            "a_h_len": (lengths - 1).astype(np.int16),
+        }
 
     def example(self, index: int) -> Example:
         """Program `index` with its demonstrations as stored."""

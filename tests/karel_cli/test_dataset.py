@@ -16,7 +16,9 @@ def test_dataset_then_stats(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     args = ["dataset", "--n", "24", "--out", str(out), "--seed", "2", "--chunk-size", "10"]
     assert main([*args, "--no-progress"]) == 0
     printed = capsys.readouterr().out
-    assert "24 programs (20 train / 4 validation)" in printed and "programs/s" in printed
+    assert "24 programs (20 train / 4 validation)" in printed and "/s)" in printed
+    # The rate counts what the three 10-program chunks made, not the 24 the dataset keeps.
+    assert "30 programs made" in printed
     assert len((out / PROGRAMS_FILE).read_text().splitlines()) == 24
     # the same command again: nothing to do, the same dataset
     before = (out / PROGRAMS_FILE).read_bytes()

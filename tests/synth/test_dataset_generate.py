@@ -19,10 +19,11 @@ from karel_lang.world import World
 from synth.dataset import DatasetConfig, generate_chunk, generate_dataset
 from synth.dataset import demos as demos_module
 from synth.dataset.layout import MANIFEST_FILE, PROGRAMS_FILE, SPLIT_FILE, chunk_name
+from synth.dataset.loader import open_dataset
 from synth.dataset.reference import reference_run
 from synth.dataset.rules import has_contradiction, has_forbidden_body, longest_repeat
 
-_SMALL = DatasetConfig(n=45, seed=3, chunk_size=20)
+_SMALL = DatasetConfig(n=45, seed=3, chunk_size=20, reference_groups=True)
 
 
 def _files(directory: Path) -> dict[str, bytes]:
@@ -89,6 +90,24 @@ def _step(world: World, action: int) -> World:
     else:
         markers[row, col] = min(max(int(markers[row, col]) + (1 if action == 4 else -1), 0), 1)
     return World(walls, markers, row, col, direction)
+
+
+def test_packed_chunks_hold_exactly_the_reference_groups(small: Path, tmp_path: Path) -> None:
+    """Without reference_groups (the default) the loader rebuilds every group from the chunk
+    index: the same arrays, dtypes and shapes as the groups themselves."""
+    packed = tmp_path / "packed"
+    generate_dataset(_SMALL.replace(reference_groups=False), packed, progress=False)
+    with h5py.File(packed / chunk_name(0)) as f:
+        assert len([k for k in f if k.startswith("no_")]) == 0
+    with open_dataset(small) as grouped, open_dataset(packed) as rebuilt:
+        assert grouped.texts == rebuilt.texts
+        for index in range(len(grouped)):
+            a, b = grouped._group(index), rebuilt._group(index)
+            for key in ("program", "s_h", "a_h", "s_h_len", "a_h_len"):
+                x, y = a[key][()], b[key][()]
+                assert x.dtype == y.dtype and np.array_equal(x, y), (index, key)
+            ea, eb = grouped.example(index), rebuilt.example(index)
+            assert all(np.array_equal(u, v) for u, v in zip(ea[2:], eb[2:], strict=True))
 
 
 @pytest.mark.parametrize("mode", ["cover", "plain"])

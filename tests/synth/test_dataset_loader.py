@@ -23,7 +23,8 @@ from synth.dataset.reference import reference_run
 @pytest.fixture(scope="module")
 def ours(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("ours")
-    generate_dataset(DatasetConfig(n=30, seed=5, chunk_size=12), out, progress=False)
+    config = DatasetConfig(n=30, seed=5, chunk_size=12, reference_groups=True)
+    generate_dataset(config, out, progress=False)
     return out
 
 
