@@ -1,24 +1,27 @@
 """Program dataset generation: throughput, where the time goes, fidelity, and the statistics.
 
-Generates a dataset of N programs with W worker processes (`synth.dataset.generate_dataset`,
-the code behind `karel dataset`) and reports:
+For each generator mode (`--mode both`: HPRL's branch-coverage mode, the default recipe, and
+`--no-cover-branches`), generates a dataset of N programs with W worker processes
+(`synth.dataset.generate_dataset`, the code behind `karel dataset`) and reports:
 
 - throughput: kept programs per second of wall time (process start-up and the final merge
-  included), next to the reference generator's ~3 programs/s per core (issue 6), and kept
-  programs per CPU-second of the workers (what one free core delivers: the wall rate on a
-  machine shared with other jobs is lower than workers x this);
+  included) and kept programs per CPU-second of the workers (what one worker delivers on a
+  free core: the wall rate on a machine shared with other jobs is lower), next to HPRL's own
+  generator on one core as issue 11 measured it (7 programs/s with branch coverage, 13
+  without; not measured here);
 - the cost per kept program by phase (sampling + rules, demonstrations, HDF5 writing; summed
   over workers), candidates sampled and start states tried per kept program, bytes per program;
-- fidelity: on K fresh programs, the batched compiled recorder against HPRL's executor
-  restated in Python (`synth.dataset.reference`, statement-counting budget included): the
-  share of programs whose outcome (kept with identical arrays, or dropped) is the same;
+- fidelity (plain mode): on K fresh programs, the compiled recorder against HPRL's `dsl.run`
+  path restated in Python (`synth.dataset.reference`): the share of programs whose outcome
+  (kept with identical arrays, or dropped) is the same; the branch-coverage mode is checked
+  against the tracer's restatement in tests/synth/test_dataset_cover.py;
 - the dataset's statistics next to the paper's (share of programs containing IFELSE / IF /
   WHILE / REPEAT, program and demonstration lengths);
 - optionally (`--shares-samples M`), how those shares grow with the number of distinct
   programs: among the distinct programs that pass the rules before execution, after 10^3 ...
   M samples, which explains most of the gap to the paper's 1M-program dataset.
 
-    .venv/bin/python benchmarks/dataset.py --n 20000 --workers 2 --json /tmp/dataset.json
+    .venv/bin/python benchmarks/dataset.py --n 20000 --workers 1 --json /tmp/dataset.json
 """
 
 from __future__ import annotations
@@ -56,11 +59,17 @@ from synth.dataset.rules import (
 )
 from synth.dataset.stats import CONSTRUCTS, PAPER_CONTAINS, dataset_stats, format_stats
 
-REFERENCE_RATE_PER_CORE = 3.0  # programs/s, the reference generator (issue 6)
+# HPRL's own generator on one core, as issue 11 measured it (not measured here): 7 programs/s
+# in the mode it really runs (branch coverage), 13 without.
+REFERENCE_RATE_PER_CORE = {"cover": 7.0, "plain": 13.0}
 
 
-def _throughput(n: int, workers: int, seed: int, chunk_size: int, out: Path) -> dict[str, Any]:
-    config = DatasetConfig(n=n, seed=seed, chunk_size=chunk_size)
+def _throughput(
+    n: int, workers: int, seed: int, chunk_size: int, out: Path, cover: bool, groups: bool
+) -> dict[str, Any]:
+    config = DatasetConfig(
+        n=n, seed=seed, chunk_size=chunk_size, cover_branches=cover, reference_groups=groups
+    )
     started = time.perf_counter()
     result = generate_dataset(config, out, workers=workers, progress=False)
     wall = time.perf_counter() - started
@@ -77,8 +86,12 @@ def _throughput(n: int, workers: int, seed: int, chunk_size: int, out: Path) -> 
         "workers": workers,
         "chunk_size": chunk_size,
         "wall_seconds": wall,
-        "programs_per_second": result.programs / wall,
-        "reference_programs_per_second": REFERENCE_RATE_PER_CORE * workers,
+        "programs_per_second": kept / wall,
+        "programs_made": kept,
+        "mode": "cover" if cover else "plain",
+        "reference_groups": groups,
+        "reference_programs_per_second": REFERENCE_RATE_PER_CORE["cover" if cover else "plain"]
+        * workers,
         # Kept programs per CPU-second of the workers: what each free core delivers.
         "programs_per_cpu_second": kept / cpu if cpu > 0 else 0.0,
         "kept_in_chunks": kept,
@@ -91,8 +104,10 @@ def _throughput(n: int, workers: int, seed: int, chunk_size: int, out: Path) -> 
 
 
 def _fidelity(programs: int, seed: int) -> dict[str, Any]:
-    """Compiled recorder vs the HPRL-executor restatement on the same start states."""
-    config = DatasetConfig()
+    """Compiled recorder vs the HPRL-executor restatement on the same start states, without
+    branch coverage (the coverage mode's oracle is the tests' tracer restatement,
+    tests/synth/test_dataset_cover.py)."""
+    config = DatasetConfig(cover_branches=False)
     sampler = DatasetSampler("hprl", seed=seed)
     rng = np.random.default_rng(seed + 1)
     same = kept = compared = 0
@@ -158,14 +173,23 @@ def _share_curve(samples: int, seed: int) -> list[dict[str, Any]]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--n", type=int, default=20000, help="programs to generate")
+    parser.add_argument("--n", type=int, default=20000, help="programs to generate per mode")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--chunk-size", type=int, default=DatasetConfig().chunk_size)
+    parser.add_argument(
+        "--mode", choices=("both", "cover", "plain"), default="both",
+        help="cover: HPRL's branch-coverage mode (the default recipe); plain: "
+        "--no-cover-branches; both (default)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--reference-groups", action="store_true",
+        help="also write HPRL's per-program HDF5 groups (as `karel dataset --reference-groups`)",
+    )  # fmt: skip
     parser.add_argument("--out", help="dataset directory (default: a temporary one, removed)")
     parser.add_argument(
         "--oracle-programs", type=int, default=300,
-        help="programs compared with the HPRL-executor restatement",
+        help="programs compared with the HPRL-executor restatement (plain mode)",
     )  # fmt: skip
     parser.add_argument(
         "--shares-samples", type=int, default=0,
@@ -174,44 +198,36 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", help="write the results here")
     args = parser.parse_args(argv)
 
-    temporary = args.out is None
-    out = Path(tempfile.mkdtemp(prefix="karel-dataset-")) if temporary else Path(args.out)
-    try:
-        speed = _throughput(args.n, args.workers, args.seed, args.chunk_size, out)
-        with open_dataset(out) as dataset:
-            stats = dataset_stats(dataset)
-    finally:
-        if temporary:
-            shutil.rmtree(out, ignore_errors=True)
-    fidelity = _fidelity(args.oracle_programs, args.seed + 100) if args.oracle_programs else None
-    curve = _share_curve(args.shares_samples, args.seed + 200) if args.shares_samples else []
-
-    phases = speed["us_per_kept_program"]
-    print(f"{'dataset generation':<40}{'ours':>14}{'reference':>14}")
-    print(
-        f"{'kept programs/s (' + str(args.workers) + ' workers, wall)':<40}"
-        f"{speed['programs_per_second']:>14.0f}{speed['reference_programs_per_second']:>14.0f}"
-    )
-    print(f"{'wall seconds for ' + str(speed['programs']) + ' programs':<40}"
-          f"{speed['wall_seconds']:>14.1f}")  # fmt: skip
-    print(
-        f"{'kept programs per CPU-second (1 core)':<40}{speed['programs_per_cpu_second']:>14.0f}"
-        f"{REFERENCE_RATE_PER_CORE:>14.0f}"
-    )
-    for phase, label in (("sample", "sampling + rules"), ("demos", "demonstrations"),
-                         ("write", "HDF5 writing")):  # fmt: skip
-        print(f"{'  µs/kept program, ' + label:<40}{phases[phase]:>14.0f}")
-    print(f"{'  candidates sampled per kept program':<40}{speed['candidates_per_kept']:>14.2f}")
-    print(f"{'  start states tried per kept program':<40}{speed['tries_per_kept']:>14.1f}")
-    print(f"{'  run_batch calls per kept program':<40}{speed['runs_per_kept']:>14.2f}")
-    print(f"{'  bytes per program (uncompressed)':<40}{speed['bytes_per_program']:>14.0f}")
-    if fidelity:
+    modes = ("cover", "plain") if args.mode == "both" else (args.mode,)
+    results: dict[str, Any] = {}
+    for mode in modes:
+        temporary = args.out is None
+        base = Path(tempfile.mkdtemp(prefix="karel-dataset-")) if temporary else Path(args.out)
+        out = base / mode
+        try:
+            speed = _throughput(
+                args.n, args.workers, args.seed, args.chunk_size, out, mode == "cover",
+                args.reference_groups,
+            )  # fmt: skip
+            with open_dataset(out) as dataset:
+                stats = dataset_stats(dataset)
+        finally:
+            if temporary:
+                shutil.rmtree(base, ignore_errors=True)
+        results[mode] = {"throughput": speed, "stats": stats.to_json()}
+        _print_speed(mode, speed, args.workers)
+        print()
+        sys.stdout.write(format_stats(stats))
+        print()
+    fidelity = None
+    if args.oracle_programs and "plain" in modes:
+        fidelity = _fidelity(args.oracle_programs, args.seed + 100)
         print(
-            f"{'same outcome as the HPRL executor':<40}{100 * fidelity['same_outcome']:>13.2f}%"
-            f"   ({fidelity['programs']} programs, {fidelity['kept']} kept)"
+            f"{'plain mode: same outcome as the HPRL executor':<48}"
+            f"{100 * fidelity['same_outcome']:>7.2f}%   ({fidelity['programs']} programs, "
+            f"{fidelity['kept']} kept)"
         )
-    print()
-    sys.stdout.write(format_stats(stats))
+    curve = _share_curve(args.shares_samples, args.seed + 200) if args.shares_samples else []
     if curve:
         print("\nshares among distinct programs passing the rules (before execution)")
         print(f"{'sampled':>10}{'distinct':>10}" + "".join(f"{c:>9}" for c in CONSTRUCTS))
@@ -223,13 +239,37 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         Path(args.json).write_text(
             json.dumps(
-                {"throughput": speed, "fidelity": fidelity, "stats": stats.to_json(),
-                 "share_curve": curve},
-                indent=2,
+                {"modes": results, "fidelity": fidelity, "share_curve": curve}, indent=2
             ) + "\n",
             encoding="utf-8",
         )  # fmt: skip
     return 0
+
+
+def _print_speed(mode: str, speed: dict[str, Any], workers: int) -> None:
+    phases = speed["us_per_kept_program"]
+    label = "branch coverage (HPRL's real mode)" if mode == "cover" else "no branch coverage"
+    print(f"{'dataset generation: ' + label:<44}{'ours':>10}{'HPRL':>10}")
+    print(
+        f"{'kept programs/s (' + str(workers) + ' workers, wall)':<44}"
+        f"{speed['programs_per_second']:>10.0f}{speed['reference_programs_per_second']:>10.0f}"
+    )
+    print(f"{'wall seconds for ' + str(speed['programs_made']) + ' programs made':<44}"
+          f"{speed['wall_seconds']:>10.1f}")  # fmt: skip
+    reference = REFERENCE_RATE_PER_CORE[mode]
+    print(
+        f"{'kept programs per CPU-second (per worker)':<44}"
+        f"{speed['programs_per_cpu_second']:>10.0f}{reference:>10.0f}"
+        f"   ({speed['programs_per_cpu_second'] / reference:.0f}x)"
+    )
+    for phase, name in (("sample", "sampling + rules"), ("demos", "demonstrations"),
+                        ("write", "HDF5 writing")):  # fmt: skip
+        print(f"{'  µs/kept program, ' + name:<44}{phases[phase]:>10.0f}")
+    print(f"{'  candidates sampled per kept program':<44}{speed['candidates_per_kept']:>10.2f}")
+    print(f"{'  start states tried per kept program':<44}{speed['tries_per_kept']:>10.1f}")
+    print(f"{'  recorder kernel calls per kept program':<44}{speed['runs_per_kept']:>10.2f}")
+    print(f"{'  bytes per program':<44}{speed['bytes_per_program']:>10.0f}")
+    print("(HPRL: its generator on one core, as issue 11 measured it; not measured here)")
 
 
 if __name__ == "__main__":

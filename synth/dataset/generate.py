@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from karel_lang.ast import Program
 from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_json, atomic_write_text
 from karel_lang.grammar import GRAMMAR_VERSION
@@ -173,6 +174,27 @@ def _data_info(config: DatasetConfig, writer: ChunkWriter) -> dict[str, Any]:
     }
 
 
+def _rules(
+    sampled: Program, config: DatasetConfig, token_id: dict[str, int]
+) -> tuple[Program, str, bytes, Rejection | None]:
+    """The rewrite and the filter rules before execution (`rules.py`), in the reference's
+    order: (program after the rewrite, its text, its token ids, why it is dropped or None)."""
+    program = sampled
+    tokens = to_tokens(program)
+    if has_contradiction(tokens):
+        program = cancel_contradictions(program)
+        tokens = to_tokens(program)
+    ids = bytes([token_id[token] for token in tokens])
+    reason: Rejection | None = None
+    if has_repeat(ids, config.max_repeat):
+        reason = Rejection.REPETITIVE
+    elif len(tokens) >= config.token_limit:
+        reason = Rejection.TOO_LONG
+    elif has_forbidden_body(tokens):
+        reason = Rejection.FORBIDDEN
+    return program, " ".join(tokens), ids, reason
+
+
 def generate_chunk(
     config: DatasetConfig,
     index: int,
@@ -213,23 +235,20 @@ def generate_chunk(
     clock = time.perf_counter
     cpu_started = time.process_time()
     try:
+        # The rules' verdict per sampled program: the sampler repeats itself often (about
+        # half the candidates of a chunk), and the rewrite and rules are pure functions of
+        # the program, so a repeat skips them. Execution is not cached: a program whose
+        # demonstrations failed gets fresh start states when it comes again, as in the
+        # reference.
+        verdicts: dict[Program, tuple[Program, str, bytes, Rejection | None]] = {}
         while len(writer) < config.chunk_size:
             started = clock()
             candidates += 1
-            program = sampler.program()
-            tokens = to_tokens(program)
-            if has_contradiction(tokens):
-                program = cancel_contradictions(program)
-                tokens = to_tokens(program)
-            ids = bytes([token_id[token] for token in tokens])
-            reason: Rejection | None = None
-            if has_repeat(ids, config.max_repeat):
-                reason = Rejection.REPETITIVE
-            elif len(tokens) >= config.token_limit:
-                reason = Rejection.TOO_LONG
-            elif has_forbidden_body(tokens):
-                reason = Rejection.FORBIDDEN
-            text = " ".join(tokens)
+            sampled = sampler.program()
+            verdict = verdicts.get(sampled)
+            if verdict is None:
+                verdict = verdicts[sampled] = _rules(sampled, config, token_id)
+            program, text, ids, reason = verdict
             if reason is None and (text in kept or text in known):
                 reason = Rejection.DUPLICATE
             sampled = clock()

@@ -33,6 +33,7 @@ differs from the start state.
 from __future__ import annotations
 
 import numba
+import numpy as np
 
 from karel_lang.interpreter.compile import (
     OP_ACT,
@@ -84,9 +85,13 @@ def _run(
     out_markers,
     out_actions,
     keep,
+    coverage,
+    total,
 ):
     """One try from the start state (markers are modified in place). Records up to `keep`
-    states in the out_* rows; returns (outcome, actions)."""
+    states in the out_* rows; returns (outcome, actions). `coverage[0]` counts the recorded
+    branch outcomes (`seen`); once the try is too long to keep (`stop_after` actions) it stops
+    as soon as it can add none (all `total` recorded): its outcome no longer matters."""
     height, width = walls.shape
     calls = 0
     actions = 0
@@ -136,15 +141,16 @@ def _run(
                 for r in range(height):
                     for c in range(width):
                         out_markers[actions, r, c] = markers[r, c]
-            if actions >= stop_after:
+            if actions >= stop_after and coverage[0] >= total:
                 return _LONG, actions
             pc += 1
         elif op == OP_COND:
             slot = slot_of[pc]
             if statements:
                 if calls > max_calls:
-                    if slot >= 0:
+                    if slot >= 0 and not seen[slot, 0]:
                         seen[slot, 0] = True  # the tracer records a failed check as False
+                        coverage[0] += 1
                     return _ERROR, actions
             else:
                 calls += 1
@@ -167,7 +173,10 @@ def _run(
             if code[pc, 2] != 0:
                 value = not value
             if slot >= 0:
-                seen[slot, 1 if value else 0] = True
+                bit = 1 if value else 0
+                if not seen[slot, bit]:
+                    seen[slot, bit] = True
+                    coverage[0] += 1
             if value:
                 pc += 1
             else:
@@ -241,7 +250,12 @@ def record_tries(
         else:
             slot_of[pc] = -1
     total = 2 * branches
-    stop_after = max_states if not statements else 1 << 40
+    # A try of max_states actions is too long to keep: the calls mode stops it there; the
+    # statement mode (its coverage counts) once it can add no coverage either.
+    stop_after = max_states
+    coverage = np.zeros(1, np.int64)
+    if not cover:
+        total = 0
     keep = max_states + 1
     previous = 0
     found = 0
@@ -271,11 +285,10 @@ def record_tries(
             demo_markers[found],
             demo_actions[found],
             keep,
+            coverage,
+            total,
         )
-        if cover:
-            covered = 0
-            for s in range(branches):
-                covered += int(seen[s, 0]) + int(seen[s, 1])
+        covered = coverage[0]
         if outcome != _OK:
             continue
         states = n_actions + 1
