@@ -20,7 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from karel_lang import parse
-from karel_lang import strategies as kst
+from karel_lang import testing as kst
 from karel_lang.interpreter import Termination, WorldBatch, reference, run_batch
 from karel_lang.printer import to_line
 from karel_lang.samplers import DatasetSampler, LelisSampler
