@@ -46,9 +46,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "dataset",
         help="generate HPRL's program dataset (programs + demonstrations, HDF5)",
         description="Sample programs with the dataset sampler, apply HPRL's rewrite and filter "
-        "rules, record 10 demonstrations per program on random 8x8 states, and write the "
-        "reference HDF5 layout in chunks, plus programs.txt, split.json and manifest.json. "
-        "Rerunning the same command after an interruption finishes the same dataset.",
+        "rules, record 10 demonstrations per program on random 8x8 states as HPRL's generator "
+        "really runs (until they cover every branch; --no-cover-branches: the earlier recipe), "
+        "and write HDF5 chunks (--reference-groups adds HPRL's per-program groups), plus "
+        "programs.txt, split.json and manifest.json. Rerunning the same command after an "
+        "interruption finishes the same dataset.",
     )
     parser.add_argument("--out", required=True, metavar="DIR", help="dataset directory")
     parser.add_argument(
