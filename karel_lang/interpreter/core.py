@@ -712,6 +712,12 @@ def _for_semantics(
     if isinstance(program, CompiledProgram):
         if program.counting is semantics.counting:
             return program
+        if program.program is None:
+            raise KarelValueError(
+                f"this program was compiled for counting={program.counting} without its AST "
+                f"(from token ids), so it cannot run under counting={semantics.counting}; "
+                "compile its AST with compile_program(program, semantics.counting)"
+            )
         program = program.program
     return compile_program(program, semantics.counting)
 

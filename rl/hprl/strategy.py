@@ -147,6 +147,8 @@ class _HprlStrategy(Strategy):
             "ep_info_buffer": list(model.ep_info_buffer or []),
             "extra": self._extra_state(),
             "torch_rng": torch.get_rng_state(),
+            # SB3's rollout buffer draws its minibatch order from numpy's global generator.
+            "numpy_rng": np.random.get_state(),
             "env": self.env.state_dict(),
         }
         path = Path(self.workdir) / name
@@ -174,6 +176,8 @@ class _HprlStrategy(Strategy):
         model.ep_success_buffer = deque(maxlen=model._stats_window_size)
         self._load_extra_state(blob["extra"])
         torch.set_rng_state(blob["torch_rng"])
+        if "numpy_rng" in blob:
+            np.random.set_state(blob["numpy_rng"])
         self.env.load_state_dict(blob["env"])
         self.saves = int(state["saves"])
         self.files = deque([state["file"]])

@@ -389,6 +389,8 @@ def demo_semantics(dataset: ProgramDataset) -> Semantics:
     if not settings:
         return DatasetConfig().semantics()
     fields = {k: v for k, v in settings.items() if k in DatasetConfig.__dataclass_fields__}
+    # Datasets made before the branch-coverage mode existed were made without it.
+    fields.setdefault("cover_branches", False)
     return DatasetConfig(**fields).semantics()
 
 
