@@ -124,7 +124,9 @@ def test_imported_summaries_reproduce_the_benchmark_files(tmp_path) -> None:
     count = import_benchmarks(
         store, ROOT / "benchmarks/results", (ROOT / "synth/vae/pretrained/hprl-64",), ROOT
     )
-    assert count == 8 * 10 + 5 + 1  # eight search grids of 10 tasks, 5 latents, the model
+    # nine search grids of 10 tasks (search_hprl_hc_1e5.json: HC under the exact hprl budget,
+    # issue 11), 5 latents, the model
+    assert count == 9 * 10 + 5 + 1
     source = json.loads((ROOT / "benchmarks/results/search_lelis_hc.json").read_text())
     expected = {row["task"]: row for row in source["rows"]}
     entries = groups(store, load_experiment(ROOT / "experiments/lelis-carvalho.toml"))
@@ -140,7 +142,7 @@ def test_imported_summaries_reproduce_the_benchmark_files(tmp_path) -> None:
     shipped = vae[-1]
     assert shipped.curves[0]["points"][-1] == [5, 0.8984]
     rows = store.query("SELECT COUNT(*) AS n FROM cells WHERE kind = 'aggregate'")
-    assert rows == [{"n": 80}]
+    assert rows == [{"n": 90}]  # one aggregate per task of each search grid
 
 
 def test_partial_groups_say_how_many_seeds(tmp_path) -> None:
