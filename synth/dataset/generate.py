@@ -352,6 +352,13 @@ def _check_directory(directory: Path, config: DatasetConfig) -> None:
                 f"({', '.join(differing)} differ); use the same settings to resume it, or "
                 "another --out directory"
             )
+        held = int(found.get("programs", 0)) if found.get("complete") else 0
+        if held > config.n:
+            raise KarelError(
+                f"{directory} already holds a dataset of {held:,} programs; a dataset is "
+                f"extended, never shrunk: pass --n {held} or more to keep it (or extend it), "
+                "or choose another --out directory"
+            )
         return
     foreign = [p.name for p in directory.iterdir() if p.name.endswith(".hdf5")]
     if foreign:

@@ -50,3 +50,19 @@ def test_errors_exit_with_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert "not a directory" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["dataset", "--n", "5", "--out", str(out), "--workers", "0"])
+
+
+def test_a_dataset_is_extended_never_shrunk(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "data"
+    common = ["--out", str(out), "--chunk-size", "20", "--no-progress"]
+    assert main(["dataset", "--n", "60", *common]) == 0
+    programs = (out / PROGRAMS_FILE).read_text()
+    chunks = sorted(p.name for p in out.glob("*.hdf5"))
+    capsys.readouterr()
+    assert main(["dataset", "--n", "30", *common]) == 2
+    err = capsys.readouterr().err
+    assert "60 programs" in err and "never shrunk" in err and "--n 60" in err
+    assert (out / PROGRAMS_FILE).read_text() == programs  # nothing deleted or cut
+    assert sorted(p.name for p in out.glob("*.hdf5")) == chunks
+    assert main(["dataset", "--n", "80", *common]) == 0  # extending keeps the first 60
+    assert (out / PROGRAMS_FILE).read_text().startswith(programs)
