@@ -15,5 +15,5 @@ if [ "${1:-}" != "--no-run" ]; then
   # The main job: hill climbing solves the lelis CleanHouse task; the program is printed and
   # its run on the first start state is written to runs/demo/best.gif.
   .venv/bin/karel search --task CleanHouse --suite lelis --method hc --seed 1 \
-    --budget 100000 --out runs/demo --gif
+    --budget 100000 --out runs/demo --force --gif
 fi
