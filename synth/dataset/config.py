@@ -115,9 +115,12 @@ class DatasetConfig:
         "program",
     )
     compression: int = option(
-        0,
-        "gzip level 1..9 for the s_h arrays (0: none, as the reference; 1 makes files ~4x "
-        "smaller for a tenth more time); files only, the content is the same",
+        1,
+        "gzip level 0..9 for the bulky arrays (demonstration states and actions; 0: none, as "
+        "the reference writes; h5py and HPRL's loader read either); files only, the content "
+        "is the same",
+        minimum=0,
+        maximum=9,
     )
 
     def __post_init__(self) -> None:

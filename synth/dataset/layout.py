@@ -199,13 +199,21 @@ class ChunkWriter:
         for row, a_h in enumerate(self.actions):
             actions[row, :, : a_h.shape[1]] = a_h
         starts = np.stack(self.starts) if self.starts else np.zeros((0, demos, 0), dtype=np.uint8)
-        packed = index.create_dataset("start_states", data=starts, track_times=False)
+        # The bulky arrays are deflated when compression is on (h5py reads them transparently).
+        deflate = (
+            {"compression": "gzip", "compression_opts": self._compression}
+            if self._compression
+            else {}
+        )
+        packed = index.create_dataset(
+            "start_states", data=starts, track_times=False, **_chunked(starts, deflate)
+        )
         packed.attrs["state_shape"] = np.array(self.state_shape, dtype=np.int64)
-        index.create_dataset("a_h", data=actions, track_times=False)
+        index.create_dataset("a_h", data=actions, track_times=False, **_chunked(actions, deflate))
         offsets = np.zeros(len(self._bits) + 1, dtype=np.int64)
         np.cumsum([b.shape[0] for b in self._bits], out=offsets[1:])
         bits = np.concatenate(self._bits) if self._bits else np.zeros(0, dtype=np.uint8)
-        index.create_dataset("state_bits", data=bits, track_times=False)
+        index.create_dataset("state_bits", data=bits, track_times=False, **_chunked(bits, deflate))
         index.create_dataset("state_offsets", data=offsets, track_times=False)
         index.create_dataset(
             "state_steps", data=np.array(self._steps, dtype=np.int16), track_times=False
@@ -222,6 +230,11 @@ class ChunkWriter:
             self._file.close()
         finally:
             self._temp.unlink(missing_ok=True)
+
+
+def _chunked(array: np.ndarray, deflate: dict[str, Any]) -> dict[str, Any]:
+    """`deflate` for a non-empty array (HDF5 cannot chunk, hence compress, an empty one)."""
+    return deflate if array.size else {}
 
 
 class ChunkIndex:

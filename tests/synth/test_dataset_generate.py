@@ -18,7 +18,13 @@ from karel_lang.vocab import HPRL, decode
 from karel_lang.world import World
 from synth.dataset import DatasetConfig, generate_chunk, generate_dataset
 from synth.dataset import demos as demos_module
-from synth.dataset.layout import MANIFEST_FILE, PROGRAMS_FILE, SPLIT_FILE, chunk_name
+from synth.dataset.layout import (
+    INDEX_GROUP,
+    MANIFEST_FILE,
+    PROGRAMS_FILE,
+    SPLIT_FILE,
+    chunk_name,
+)
 from synth.dataset.loader import open_dataset
 from synth.dataset.reference import reference_run
 from synth.dataset.rules import has_contradiction, has_forbidden_body, longest_repeat
@@ -224,14 +230,22 @@ def test_directory_checks(small: Path, tmp_path: Path) -> None:
         generate_dataset(_SMALL, tmp_path / "w", workers=0, progress=False)
 
 
-def test_compression_changes_files_not_content(small: Path, tmp_path: Path) -> None:
-    out = tmp_path / "gz"
-    generate_dataset(_SMALL.replace(compression=1), out, progress=False)
+def test_compression_is_the_default_and_changes_files_not_content(
+    small: Path, tmp_path: Path
+) -> None:
+    assert _SMALL.compression == 1  # compressed unless asked otherwise
+    out = tmp_path / "plain"
+    generate_dataset(_SMALL.replace(compression=0), out, progress=False)
     assert (out / PROGRAMS_FILE).read_bytes() == (small / PROGRAMS_FILE).read_bytes()
     name = (out / "id_00000.txt").read_text().split(" ", 1)[0]
-    with h5py.File(out / chunk_name(0)) as a, h5py.File(small / chunk_name(0)) as b:
-        assert a[name]["s_h"].compression == "gzip"
+    with h5py.File(small / chunk_name(0)) as a, h5py.File(out / chunk_name(0)) as b:
+        # Read as HPRL's loader reads a program's group: h5py decompresses transparently.
+        assert a[name]["s_h"].compression == "gzip" and b[name]["s_h"].compression is None
         assert np.array_equal(a[name]["s_h"][()], b[name]["s_h"][()])
+        for array in ("state_bits", "start_states", "a_h"):
+            assert a[INDEX_GROUP][array].compression == "gzip", array
+            assert np.array_equal(a[INDEX_GROUP][array][()], b[INDEX_GROUP][array][()])
+    assert (small / chunk_name(0)).stat().st_size < (out / chunk_name(0)).stat().st_size
 
 
 def test_config_validation() -> None:
