@@ -4,16 +4,20 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 from karel_cli.status import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_OK
-from karel_lang.errors import KarelError, KarelSyntaxError
+from karel_lang.errors import KarelError, KarelSyntaxError, KarelWorldError
 from karel_lang.fileio import atomic_write_text
 from karel_lang.lexer import blank_comments
 from karel_lang.parser import parse_any
 from karel_lang.printer import to_indented, to_line
 
-__all__ = ["read_program_file", "register"]
+__all__ = ["check_files", "read_program_file", "register"]
+
+T = TypeVar("T")
 
 
 def read_text_file(path: str) -> str:
@@ -39,14 +43,23 @@ def read_program_file(path: str):
         raise error.with_filename(path) from None
 
 
-def _cmd_parse(args: argparse.Namespace) -> int:
-    status = 0
-    for path in args.files:
+def check_files(
+    paths: list[str],
+    read: Callable[[str], T],
+    *,
+    quiet: bool,
+    describe: Callable[[str, T], str] | None = None,
+) -> int:
+    """Read every path with `read`; print `FILE:LINE:COL: message` (and the caret context
+    unless `quiet`) for each bad one and `describe(path, value)` for each good one, if given.
+    Exit status 2 when any file is bad (`karel parse`, `karel world check`)."""
+    status = EXIT_OK
+    for path in paths:
         try:
-            program = read_program_file(path)
-        except KarelSyntaxError as error:
+            value = read(path)
+        except (KarelSyntaxError, KarelWorldError) as error:
             print(f"{error.location()}: {error.message}")
-            if not args.quiet:
+            if error.context and not quiet:
                 print(error.context)
             status = EXIT_BAD_INPUT
             continue
@@ -54,9 +67,14 @@ def _cmd_parse(args: argparse.Namespace) -> int:
             print(str(error))
             status = EXIT_BAD_INPUT
             continue
-        if args.verbose:
-            print(f"{path}: ok: {to_line(program)}")
+        if describe is not None:
+            print(describe(path, value))
     return status
+
+
+def _cmd_parse(args: argparse.Namespace) -> int:
+    describe = (lambda path, program: f"{path}: ok: {to_line(program)}") if args.verbose else None
+    return check_files(args.files, read_program_file, quiet=args.quiet, describe=describe)
 
 
 def _cmd_fmt(args: argparse.Namespace) -> int:

@@ -16,16 +16,6 @@ from karel_lang.samplers import FRESH_MAX_DEPTH, FRESH_MAX_SEQ, DatasetSampler, 
 __all__ = ["register"]
 
 
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {value}")
-    return value
-
-
 def _cmd_sample(args: argparse.Namespace) -> int:
     draw: Callable[[], Program]
     if args.sampler == "dataset":
@@ -63,7 +53,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="dataset: the LEAPS/HPRL dataset sampler (default); lelis: the hill-climbing "
         "sampler's fresh programs (depth <= 4, sequences <= 6)",
     )
-    parser.add_argument("-n", type=_count, default=10, metavar="N", help="how many (default 10)")
+    parser.add_argument(
+        "-n", type=non_negative_int, default=10, metavar="N", help="how many (default 10)"
+    )
     parser.add_argument("--seed", type=non_negative_int, default=0, help="random seed (default 0)")
     parser.add_argument(
         "--vocab",

@@ -7,10 +7,8 @@ import sys
 
 import numpy as np
 
-from karel_cli.language import read_text_file
-from karel_cli.status import EXIT_BAD_INPUT
+from karel_cli.language import check_files, read_text_file
 from karel_lang.config import non_negative_int
-from karel_lang.errors import KarelError, KarelWorldError
 from karel_lang.kworld import format_kworld, parse_kworld, save_kworld
 from karel_lang.render import DEFAULT_CELL, render_ascii, render_png
 from karel_lang.world import World, random_world
@@ -33,24 +31,13 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    status = 0
-    for path in args.files:
-        try:
-            world = read_world_file(path)
-        except KarelWorldError as error:
-            print(f"{error.location()}: {error.message}")
-            if error.context and not args.quiet:
-                print(error.context)
-            status = EXIT_BAD_INPUT
-            continue
-        except KarelError as error:
-            print(str(error))
-            status = EXIT_BAD_INPUT
-            continue
-        if args.verbose:
-            height, width = world.shape
-            print(f"{path}: ok: {height}×{width}, agent at ({world.row}, {world.col})")
-    return status
+    def describe(path: str, world: World) -> str:
+        height, width = world.shape
+        return f"{path}: ok: {height}×{width}, agent at ({world.row}, {world.col})"
+
+    return check_files(
+        args.files, read_world_file, quiet=args.quiet, describe=describe if args.verbose else None
+    )
 
 
 def _cmd_random(args: argparse.Namespace) -> int:

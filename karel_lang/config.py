@@ -196,23 +196,21 @@ def parse_seeds(text: str) -> list[int]:
     return list(dict.fromkeys(seeds))
 
 
-def non_negative_int(text: str) -> int:
-    """An argparse `type` for counts that may be zero (e.g. threads, 0 meaning the default)."""
+def _whole_number(text: str, least: int) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    if value < least:
+        raise argparse.ArgumentTypeError(f"must be >= {least}, got {value}")
     return value
+
+
+def non_negative_int(text: str) -> int:
+    """An argparse `type` for counts that may be zero (e.g. threads, 0 meaning the default)."""
+    return _whole_number(text, 0)
 
 
 def positive_int(text: str) -> int:
     """An argparse `type` for counts and lengths: a whole number >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+    return _whole_number(text, 1)
