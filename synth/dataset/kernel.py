@@ -44,6 +44,7 @@ from karel_lang.interpreter.compile import (
     OP_RNEXT,
     OP_TICK,
 )
+from karel_lang.interpreter.core import perceive
 
 __all__ = ["encode_states", "record_tries"]
 
@@ -156,20 +157,7 @@ def _run(
                 calls += 1
                 if calls > max_calls:
                     return _ERROR, actions
-            kind = code[pc, 1]
-            if kind == 3:
-                value = markers[row, col] > 0
-            elif kind == 4:
-                value = markers[row, col] == 0
-            else:
-                d = direction
-                if kind == 1:
-                    d = (d + 3) % 4
-                elif kind == 2:
-                    d = (d + 1) % 4
-                nrow = row + _DR[d]
-                ncol = col + _DC[d]
-                value = 0 <= nrow < height and 0 <= ncol < width and not walls[nrow, ncol]
+            value = perceive(code[pc, 1], walls, markers, row, col, direction)
             if code[pc, 2] != 0:
                 value = not value
             if slot >= 0:
