@@ -31,6 +31,9 @@ names) on the variants' first batch, written in its loader's layout; its loss is
 (its executor runs all 99 steps of `max_demo_length`, stepping its own Karel world), so only
 the times compare. If it cannot run, the row says why.
 
+Reading rows time `load_splits`'s work on the train split (CPU seconds, median of 3): as
+arrays from the chunks' packed index (what it does now) and one example at a time (before).
+
 Decoding rows time greedy masked decoding of random latents (populations of 64 and 1000, as
 the latent searches use). Data: `--data DIR` (a `karel dataset` directory, its train split) or,
 by default, a fresh `--programs`-program dataset generated into a temporary directory with
@@ -56,8 +59,9 @@ import numpy as np
 import torch
 
 from synth.dataset import DatasetConfig, generate_dataset
+from synth.dataset.loader import open_dataset
 from synth.vae.config import ModelConfig, TrainConfig
-from synth.vae.data import DemoSet, load_splits, one_hot_states
+from synth.vae.data import DemoSet, demo_set_from_dataset, load_splits, one_hot_states
 from synth.vae.decode import decode_latents
 from synth.vae.memory import retain_freed_memory
 from synth.vae.model import ProgramVAE
@@ -205,6 +209,35 @@ def hprl_step(repo: str, batch_file: Path, repeats: int, seed: int) -> dict[str,
     return result
 
 
+def reading_rows(directory: str, repeats: int) -> list[dict[str, Any]]:
+    """CPU seconds to read the train split into a `DemoSet`: as arrays from the chunks
+    (`ProgramDataset.state_sequences`, what `load_splits` does) and one example at a time
+    (the path of the reference layouts, and of this layout before), medians of `repeats`."""
+    dataset = open_dataset(directory, token_limit=41)
+    indices = dataset.split("train")
+    rows = []
+    for label, arrays in (("as arrays (state_sequences)", True), ("one example at a time", False)):
+        times = []
+        for _ in range(repeats):
+            fresh = open_dataset(directory, token_limit=41)  # no chunk cached from before
+            if not arrays:
+                fresh.state_sequences = lambda indices: None  # type: ignore[method-assign]
+            began = time.process_time()
+            demo_set_from_dataset(fresh, indices)
+            times.append(time.process_time() - began)
+        seconds = statistics.median(times)
+        rows.append(
+            {
+                "operation": f"read the train split {label}",
+                "programs": len(indices),
+                "cpu_seconds": seconds,
+                "programs_per_cpu_second": len(indices) / seconds,
+            }
+        )
+    del dataset
+    return rows
+
+
 def decoding_rate(model: ProgramVAE, population: int, repeats: int, seed: int) -> float:
     """Median programs/s of greedy masked decoding of `population` random latents."""
     rng = np.random.default_rng(seed)
@@ -248,6 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         began = time.perf_counter()
         data = load_splits(directory).train
         loaded = time.perf_counter() - began
+        reading = reading_rows(directory, 3)
         reference = None
         if args.hprl_repo:
             batch_file = Path(scratch) / "hprl-batch.npz"
@@ -297,6 +331,11 @@ def main(argv: list[str] | None = None) -> int:
             )
         else:
             print(f"HPRL trainer step: did not run:\n{reference['error']}")
+    for row in reading:
+        print(
+            f"{row['operation']}: {row['cpu_seconds']:.2f} CPU s for {row['programs']} "
+            f"programs ({row['programs_per_cpu_second']:.0f}/CPU s)"
+        )
     for row in decoding:
         print(
             f"greedy masked decode, population {row['population']}: "
@@ -314,6 +353,7 @@ def main(argv: list[str] | None = None) -> int:
             "repeats": args.repeats,
             "training": rows,
             "hprl_trainer_step": reference,
+            "reading": reading,
             "decoding": decoding,
         }
         Path(args.json).write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
