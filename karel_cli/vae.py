@@ -10,7 +10,7 @@ checkpoint), last.pt (for --resume), config.json and metrics.csv. Every model an
 setting has its own flag (`karel train-vae --help`). PyTorch is imported only when the command
 runs, so other subcommands start without it.
 
-Recipes (throughput: `benchmarks/vae.py`; about 150-190 programs/s on one core of the shared
+Recipes (throughput: `benchmarks/vae.py`; about 290-340 programs/s on one core of the shared
 2-core machine, batch 256 with demonstrations):
 
     # the shipped model (synth/vae/pretrained/hprl-64): 170k programs x 5 epochs, 87 min
@@ -18,8 +18,8 @@ Recipes (throughput: `benchmarks/vae.py`; about 150-190 programs/s on one core o
     karel train-vae --data data/hprl-200k --out models/hprl-64 --latent 64 --epochs 5 \
         --validation-programs 5000 --threads 1
 
-    # HPRL's full training: 1M programs (850k train), 30 epochs (~40 h on one CPU core; on a
-    # GPU add --device cuda)
+    # HPRL's full training: 1M programs (850k train), 30 epochs (~24 h of one CPU core at the
+    # benchmark's rate; on a GPU add --device cuda)
     karel dataset --n 1000000 --out data/hprl-1m --workers 16
     karel train-vae --data data/hprl-1m --out models/hprl-64-1m --latent 64 --epochs 30
 

@@ -115,7 +115,7 @@ class TrainConfig:
     threads: int = option(
         1,
         "torch CPU threads (0: torch's default); on a busy machine 1 is fastest (2 threads on "
-        "this shared 2-core machine were 5x slower than 1)",
+        "this shared 2-core machine were slower than 1 in every measurement)",
         minimum=0,
     )
     split_step: bool = option(

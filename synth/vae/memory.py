@@ -4,8 +4,9 @@ A training step allocates the same large tensors every time (the executor's conv
 outputs alone are ~45 MB at batch 256) and frees them at its end. glibc serves blocks above its
 mmap threshold (dynamic, at most 32 MB) with fresh `mmap`s and returns them on free, and trims
 the heap top above its trim threshold, so each step page-faults and zeroes those pages again:
-on this project's 2-core machine that was about a third of a step's CPU time, and elementwise
-operations on them ran 4-5x slower than on reused memory. Raising both thresholds keeps freed
+on this project's 2-core machine elementwise operations on such blocks ran 4-5x slower than on
+reused memory, and keeping them made the reference training step 0-24% cheaper in CPU time
+(`benchmarks/vae.py`, several runs under load). Raising both thresholds keeps freed
 blocks in the heap for the next step (the process keeps its peak footprint, which a training
 process would reach again anyway). Allocators such as jemalloc or tcmalloc, which PyTorch's CPU
 tuning guides recommend preloading, do the same; this needs no extra library.
