@@ -145,7 +145,8 @@ def _resumed_settings(args: argparse.Namespace) -> tuple[ModelConfig, TrainConfi
     """The model, training settings and data of the run in --out, from its last.pt.
 
     Flags given on the command line must agree with them, except the ones a resumed run may
-    change (--epochs, --threads, --device, --eval-batch, --checkpoint-minutes).
+    change (--epochs, --threads, --device, --eval-batch, --checkpoint-minutes,
+    --split-step).
     """
     from synth.vae.checkpoint import LAST_FILE, load_checkpoint, stored_model_config
     from synth.vae.train import RESUME_FREE_SETTINGS
@@ -245,7 +246,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--resume", action="store_true",
         help="continue the run in MODEL_DIR with the settings and data stored in its last.pt "
-        "(only --epochs, --threads, --device, --eval-batch, --checkpoint-minutes may change)",
+        "(only --epochs, --threads, --device, --eval-batch, --checkpoint-minutes, --split-step "
+        "may change)",
     )  # fmt: skip
     parser.add_argument(
         "--preset", choices=tuple(PRESETS),
