@@ -1,5 +1,6 @@
 """`hprl-ppo` / `hprl-sac` as registered strategies: the common result schema plus the learning
-curve, `best.karel` reproduced by `karel eval`, and resume equal to an uninterrupted run."""
+curve, `best.karel` reproduced by `karel eval`, resume equal to an uninterrupted run (PPO, SAC
+and the closed-loop `state` observation), and the tensorboard log."""
 
 from __future__ import annotations
 
@@ -8,11 +9,16 @@ import json
 import pytest
 
 from karel_cli import main
-from rl.evaluate import Evaluator
+from karel_lang.parser import parse_any
+from rl.evaluate import Evaluator, evaluate
+from rl.hprl.agents import PPO_PRESETS
 from synth.api import get_strategy
 from synth.runner import RunSpec, run_search
 
-pytestmark = pytest.mark.slow  # each PPO chunk is 1024 macro steps of decoding and learning
+pytestmark = pytest.mark.slow  # each PPO chunk is 512 macro steps of decoding and learning
+
+_DEFAULT = PPO_PRESETS["default"]
+CHUNK = _DEFAULT.n_envs * _DEFAULT.n_steps  # macro steps per PPO rollout (a curve point)
 
 
 def test_both_agents_are_registered_through_the_entry_points():
@@ -30,7 +36,7 @@ def test_search_writes_the_result_curve_and_a_reproducible_best_program(tmp_path
     result = json.loads((out / "result.json").read_text())
     assert result["method"] == "hprl-ppo" and result["evaluations"] >= 2048
     curve = result["report"]["curve"]
-    assert [p["macro_steps"] for p in curve] == [1024, 2048]
+    assert [p["macro_steps"] for p in curve] == list(range(CHUNK, 2049, CHUNK))
     assert max(p["evaluation_return"] for p in curve) == result["best_return"]
     capsys.readouterr()
     assert main(["eval", str(out / "best.karel"), "--task", "Harvester", "--json"]) == 0
@@ -39,7 +45,7 @@ def test_search_writes_the_result_curve_and_a_reproducible_best_program(tmp_path
 
 def test_resume_continues_the_same_curve(tmp_path):
     score = Evaluator("Harvester", "hprl")
-    spec = RunSpec("hprl-ppo", score.search_problem(), budget=3072, seed=2, config={})
+    spec = RunSpec("hprl-ppo", score.search_problem(), budget=3 * CHUNK, seed=2, config={})
     whole = run_search(spec, score, out_dir=tmp_path / "whole", progress=False)
     part = tmp_path / "part"
     run_search(spec, score, out_dir=part, progress=False, stop_after_steps=1)
@@ -49,3 +55,64 @@ def test_resume_continues_the_same_curve(tmp_path):
     assert first == second
     assert whole.best_return == resumed.best_return
     assert whole.best_program == resumed.best_program
+
+
+def test_sac_runs_checkpoints_and_resumes_the_same_curve(tmp_path):
+    score = Evaluator("Maze", "hprl")
+    # SAC's 10^3 seed steps come first: the interruption falls after its first gradient steps.
+    spec = RunSpec(
+        "hprl-sac", score.search_problem(), budget=1536, seed=1, config={"sac_chunk": 512}
+    )
+    whole = run_search(spec, score, out_dir=tmp_path / "whole", progress=False)
+    part = tmp_path / "part"
+    run_search(spec, score, out_dir=part, progress=False, stop_after_steps=2)
+    assert list(part.glob("hprl-*.pt"))  # the model, its optimisers and the replay buffer
+    resumed = run_search(spec, score, out_dir=part, resume=True, progress=False)
+    first = json.loads((tmp_path / "whole" / "result.json").read_text())["report"]["curve"]
+    second = json.loads((part / "result.json").read_text())["report"]["curve"]
+    assert [p["macro_steps"] for p in first] == [512, 1024, 1536]
+    assert first == second
+    assert whole.best_return == resumed.best_return
+
+
+def test_state_observation_scores_each_configuration_and_resumes(tmp_path):
+    score = Evaluator("Harvester", "hprl")
+    config = {"observation": "state"}
+    spec = RunSpec("hprl-ppo", score.search_problem(), budget=2 * CHUNK, seed=3, config=config)
+    whole = run_search(spec, score, out_dir=tmp_path / "whole", progress=False)
+    part = tmp_path / "part"
+    run_search(spec, score, out_dir=part, progress=False, stop_after_steps=1)
+    run_search(spec, score, out_dir=part, resume=True, progress=False)
+    report = json.loads((tmp_path / "whole" / "result.json").read_text())["report"]
+    assert report["curve"] == json.loads((part / "result.json").read_text())["report"]["curve"]
+    assert report["observation"] == "state" and whole.best_program is None
+    assert not (tmp_path / "whole" / "best.karel").exists()
+    finals = report["final_programs"]
+    assert [f["config_seed"] for f in finals] == list(score.seeds)
+    for final in finals:  # each configuration's composed program, scored on it
+        program = parse_any(final["program"])
+        returns = evaluate(program, "Harvester", "hprl", seeds=[final["config_seed"]]).returns
+        assert final["return"] == float(returns[0])
+    mean = sum(f["return"] for f in finals) / len(finals)
+    assert report["curve"][-1]["evaluation_return"] == pytest.approx(mean, abs=1e-12)
+    assert (tmp_path / "whole" / "policy-programs.txt").read_text().count("\n") == 11
+
+
+def test_tensorboard_logs_through_sb3s_logger(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    board = tmp_path / "tb"
+    code = main(
+        ["search", "--task", "Maze", "--method", "hprl-ppo", "--budget", "1024", "--seed", "0",
+         "--out", str(tmp_path / "run"), "--no-progress", "--tensorboard", str(board)]
+    )  # fmt: skip
+    assert code == 0
+    values = []
+    for run in board.iterdir():
+        events = EventAccumulator(str(run))
+        events.Reload()
+        tags = events.Tags()["scalars"]
+        if "hprl/evaluation_return" in tags:
+            values += [e.step for e in events.Scalars("hprl/evaluation_return")]
+            assert "train/value_loss" in tags  # SB3's own scalars, in the same log
+    assert sorted(values) == list(range(CHUNK, 1025, CHUNK))
