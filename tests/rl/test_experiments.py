@@ -330,7 +330,7 @@ reward = "states"
     out = tmp_path / "report"
     assert main(["experiment", "report", str(store_dir), "--out", str(out)]) == 0
     markdown = (out / "results.md").read_text(encoding="utf-8")
-    assert "A tiny Table 3" in markdown and "| 25 |" in markdown and "0.59" in markdown
+    assert "A tiny Table 3" in markdown and "\n25 | " in markdown and "0.59" in markdown
     # A retrained model makes new cells.
     save_checkpoint(model_dir / MODEL_FILE, ProgramVAE(ModelConfig(hidden=16, latent=4)))
     assert next(iter(load_experiment(path).cells())).id != cells[0].id
