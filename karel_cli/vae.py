@@ -10,7 +10,7 @@ checkpoint), last.pt (for --resume), config.json and metrics.csv. Every model an
 setting has its own flag (`karel train-vae --help`). PyTorch is imported only when the command
 runs, so other subcommands start without it.
 
-Recipes (throughput: `benchmarks/vae.py`; about 290-340 programs/s on one core of the shared
+Recipes (throughput: `benchmarks/vae.py`; about 290-420 programs/s on one core of the shared
 2-core machine, batch 256 with demonstrations):
 
     # the shipped model (synth/vae/pretrained/hprl-64): 170k programs x 5 epochs, 87 min

@@ -121,7 +121,7 @@ class TrainConfig:
     split_step: bool = option(
         False,
         "run the executor's part of each step on a second thread beside the decoder's (the "
-        "same gradients; faster in wall time only where a second core is free)",
+        "same gradients; 3% faster in wall time on the idle 2-core machine, slower under load)",
     )
     device: str = option("cpu", "torch device to train on, e.g. cpu or cuda")
     train_programs: int | None = option(
