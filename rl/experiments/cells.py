@@ -154,6 +154,11 @@ def _run_reconstruction(cell: Cell, directory: Path) -> tuple[dict[str, Any], di
     from karel_lang.printer import to_line
     from synth.vae.ood import make_targets, reconstruct, score
 
+    import torch
+
+    # One thread, as every cell: a pool worker forked from a process whose OpenMP threads
+    # were running would otherwise wait forever on them in its first parallel operation.
+    torch.set_num_threads(1)
     params = cell.params
     clock = time.perf_counter()
     targets = make_targets(params["length"], params["targets"], params["seed"])
