@@ -150,11 +150,11 @@ def _run_reconstruction(cell: Cell, directory: Path) -> tuple[dict[str, Any], di
     Each target's result is written to `targets/NNN.json` as soon as it is known, so an
     interrupted cell continues with the next target.
     """
+    import torch
+
     from karel_lang.parser import parse
     from karel_lang.printer import to_line
     from synth.vae.ood import make_targets, reconstruct, score
-
-    import torch
 
     # One thread, as every cell: a pool worker forked from a process whose OpenMP threads
     # were running would otherwise wait forever on them in its first parallel operation.
