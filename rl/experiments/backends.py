@@ -8,6 +8,7 @@ checkpoint), so Ray may retry a cell whose worker was lost.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -56,7 +57,12 @@ def _run_local(
     workers = options.workers or os.cpu_count() or 1
     failed: list[tuple[str, str]] = []
     bar = _bar(len(cells), options)
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(cells)))
+    # A fresh interpreter per worker (forkserver, else spawn), never a fork of this process:
+    # a fork inherits torch's and numba's thread pools in whatever state they are in, and a
+    # child that touches them can wait forever on threads that do not exist in it.
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(cells)), mp_context=context)
     try:
         pending: dict[Future, Cell] = {
             pool.submit(run_cell, str(store.root), cell.to_json(), "local"): cell for cell in cells
