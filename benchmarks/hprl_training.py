@@ -47,7 +47,8 @@ def _run(task: str, macro_steps: int, seed: int, clock: str) -> dict[str, float]
     evaluator = Evaluator(task, "hprl")
     problem = evaluator.search_problem()
     config = validate_config(HprlPPO.Config())
-    budget = BudgetedEvaluator(evaluator, 10 * macro_steps, max_return=problem.max_return)
+    # No return ends the run: solving the task must not stop the timing.
+    budget = BudgetedEvaluator(evaluator, 10 * macro_steps, max_return=float("inf"))
     strategy = HprlPPO(config, problem, budget, np.random.default_rng(seed))
     strategy.start()
     model = strategy.model
