@@ -4,6 +4,7 @@
   (`MetaVecEnv`) and as a single gymnasium env (`MetaEnv`, for `check_env`).
 - `rl.hprl.decoders`: what turns latents into sub-programs (the shipped VAE by default).
 - `rl.hprl.agents`: the policy network, the hyper-parameter presets and the SB3 agents.
+- `rl.hprl.delayed_sac`: SB3's SAC with the authors' delayed actor and target updates.
 - `rl.hprl.strategy`: `hprl-ppo` and `hprl-sac` as synthesis strategies (`karel search`).
 """
 

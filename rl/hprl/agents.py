@@ -12,24 +12,33 @@ Presets, each with its source:
   steps; 3 epochs of 16 minibatches of 800 (SB3 draws its minibatches at random, not one env's
   800 steps each); clip 0.2 with a clipped value loss; value coef 0.5; grad norm 0.5; gamma
   0.99; GAE lambda 0.95; normalised advantages; entropy 0.05 (0.1 on OneStroke). SAC (the code's
-  defaults; no script exists): initial temperature 0.1, critic target every 20 steps, 10^4
-  seed steps, lr 1e-4, batch 512.
+  defaults in `pretrain/cfg_option_new_vae.py`; no script exists): initial temperature 0.1,
+  actor (with the temperature) every 10 gradient steps, critic target every 20, 10^4 seed
+  steps, lr 1e-4, batch 512.
 - `hprl-paper`: the appendix tables: PPO lr 5e-5 and entropy 0.1, the rest as above; SAC
-  temperature 0.0002, target every 200 steps, 2x10^4 seed steps, lr 1e-5, batch 1024.
+  temperature 0.0002, actor every 200 gradient steps and target every 200 (the table's "Actor
+  Update Frequency" and "Critic Target Update Frequency"), 2x10^4 seed steps, lr 1e-5, batch
+  1024.
 - `default`: this project's choice for a 2-core budget of at most 2.5M macro steps, tuned on
   StairClimber (the known-answer test; `tests/rl/test_hprl_learning.py`): lr 3e-3, 16 envs x
   32 steps, 10 epochs of 4 minibatches (128), clip 0.8, no entropy bonus, log-std initialised
-  to -0.8, the rest as `hprl-code`; SAC as `hprl-code` with 10^3 seed steps. Why: the action is
-  64-d, so a sample's log-probability ratio moves about 8 (= sqrt 64) times faster than one
-  coordinate of the mean, and PPO's clip 0.2 then allows about 0.03 sigma of movement per
-  update; clip 0.8 and 10 epochs let the mean move to a solving latent in a few thousand
-  macro steps. A log-std of -0.8 (sigma 0.45, pre-tanh) matches the spread of the VAE's program
-  embeddings (their mu has a standard deviation of about 0.45 per dimension, tanh(mu) 0.38),
-  where sigma 1 draws latents mostly from outside them. An entropy bonus only keeps sigma high.
-  Not yet tuned against the published returns of the other tasks.
+  to -0.8, the rest as `hprl-code`. Why: the action is 64-d, so a sample's log-probability
+  ratio moves about 8 (= sqrt 64) times faster than one coordinate of the mean, and PPO's clip
+  0.2 then allows about 0.03 sigma of movement per update; clip 0.8 and 10 epochs let the mean
+  move to a solving latent in a few thousand macro steps. A log-std of -0.8 (sigma 0.45,
+  pre-tanh) matches the spread of the VAE's program embeddings (their mu has a standard
+  deviation of about 0.45 per dimension, tanh(mu) 0.38), where sigma 1 draws latents mostly
+  from outside them. An entropy bonus only keeps sigma high. Not yet tuned against the
+  published returns of the other tasks. SAC, not tuned at all: `hprl-code` with 10^3 seed
+  steps (a tenth of the authors', for short runs); its actor every 10 and target every 20
+  gradient steps are the authors' values, kept until a measurement says otherwise.
 
-SB3's SAC updates actor and critic at every gradient step; the code's "actor every 10 steps"
-has no SB3 setting and is not reproduced.
+SAC is `rl.hprl.delayed_sac.DelayedActorSAC`: SB3's SAC with the authors' delayed actor (and
+temperature) update, and with its target interval counted over the whole run (SB3's own
+counts inside each `train` call, so with one gradient step per call its target moved at every
+step whatever the preset said). One gradient step per step of the 16 envs, as in the authors'
+loop. SB3 has one learning rate for actor, critic and temperature, where the authors' code and
+table give each its own (the table: actor and temperature 1e-4, critic 1e-5).
 """
 
 from __future__ import annotations
@@ -97,12 +106,15 @@ class PPOSettings:
 
 @dataclass(frozen=True)
 class SACSettings:
-    """One SAC preset."""
+    """One SAC preset (see the module docstring for the sources)."""
 
     learning_rate: float
     n_envs: int = 16
     initial_temperature: float = 0.1
+    actor_update_interval: int = 10
+    """The actor and the temperature learn on every n-th gradient step (HPRL's code: 10)."""
     target_update_interval: int = 20
+    """The target critic moves by tau on every n-th gradient step (HPRL's code: 20)."""
     learning_starts: int = 10_000
     batch_size: int = 512
     buffer_size: int = 100_000
@@ -128,6 +140,7 @@ SAC_PRESETS: dict[str, SACSettings] = {
     "hprl-paper": SACSettings(
         learning_rate=1e-5,
         initial_temperature=0.0002,
+        actor_update_interval=200,
         target_update_interval=200,
         learning_starts=20_000,
         batch_size=1024,
@@ -182,14 +195,16 @@ def make_ppo(env: Any, settings: PPOSettings, *, recurrent: bool, seed: int, **k
 
 
 def make_sac(env: Any, settings: SACSettings, *, seed: int, **kwargs: Any):
-    """SAC (squashed Gaussian actor) over `env` with the HPRL network as features."""
-    from stable_baselines3 import SAC
+    """SAC (squashed Gaussian actor, delayed actor updates) over `env` with the HPRL network as
+    features."""
+    from rl.hprl.delayed_sac import DelayedActorSAC
 
-    return SAC(
+    return DelayedActorSAC(
         "CnnPolicy", env, learning_rate=settings.learning_rate,
         buffer_size=settings.buffer_size, learning_starts=settings.learning_starts,
         batch_size=settings.batch_size, gamma=settings.gamma,
         ent_coef=f"auto_{settings.initial_temperature}",
+        actor_update_interval=settings.actor_update_interval,
         target_update_interval=settings.target_update_interval,
         policy_kwargs={**_policy_kwargs(), "net_arch": [64, 64]}, seed=seed, device="cpu",
         verbose=0, **kwargs,
