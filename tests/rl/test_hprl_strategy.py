@@ -5,14 +5,19 @@ and the closed-loop `state` observation), and the tensorboard log."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
+import numpy as np
 import pytest
+import torch
 
 from karel_cli import main
 from karel_lang.parser import parse_any
 from rl.evaluate import Evaluator, evaluate
-from rl.hprl.agents import PPO_PRESETS
+from rl.hprl.agents import PPO_PRESETS, SAC_PRESETS
+from rl.hprl.strategy import HprlSAC
 from synth.api import get_strategy
+from synth.evaluator import BudgetedEvaluator
 from synth.runner import RunSpec, run_search
 
 pytestmark = pytest.mark.slow  # each PPO chunk is 512 macro steps of decoding and learning
@@ -73,6 +78,47 @@ def test_sac_runs_checkpoints_and_resumes_the_same_curve(tmp_path):
     assert [p["macro_steps"] for p in first] == [512, 1024, 1536]
     assert first == second
     assert whole.best_return == resumed.best_return
+
+
+def test_sac_resume_keeps_the_delayed_actors_phase(tmp_path, monkeypatch):
+    # A small SAC (actor every 3 gradient steps, target every 4, 32 seed steps) so that the
+    # interruption falls after gradient steps 0 and 1: a resumed run that restarted its count
+    # would step the actor on step 2 instead of 3.
+    small = replace(
+        SAC_PRESETS["default"], actor_update_interval=3, target_update_interval=4,
+        learning_starts=32, batch_size=32, buffer_size=1024,
+    )  # fmt: skip
+    monkeypatch.setitem(SAC_PRESETS, "default", small)
+    score = Evaluator("Maze", "hprl")
+
+    def strategy(workdir) -> HprlSAC:
+        workdir.mkdir(exist_ok=True)
+        config = HprlSAC.Config(sac_chunk=64)  # 4 steps of the 16 envs
+        budget = BudgetedEvaluator(score, 10_000, max_return=float("inf"))  # never ends early
+        made = HprlSAC(config, score.search_problem(), budget, np.random.default_rng(5))
+        made.workdir = workdir
+        return made
+
+    whole = strategy(tmp_path / "whole")
+    whole.start()
+    for _ in range(3):
+        whole.step()
+    part = strategy(tmp_path / "part")
+    part.start()
+    part.step()
+    assert part.model._n_updates == 2  # trained after 48 and 64 macro steps
+    state = part.state_dict()
+    resumed = strategy(tmp_path / "part")  # a fresh process's strategy, same run directory
+    resumed.load_state_dict(state)
+    assert resumed.model._n_updates == 2
+    assert resumed.model.actor_update_interval == 3
+    for _ in range(2):
+        resumed.step()
+    assert whole.model._n_updates == resumed.model._n_updates == 10
+    first, second = whole.model.policy.state_dict(), resumed.model.policy.state_dict()
+    assert all(torch.equal(first[k], second[k]) for k in first)
+    assert torch.equal(whole.model.log_ent_coef, resumed.model.log_ent_coef)
+    assert whole.curve == resumed.curve
 
 
 def test_state_observation_scores_each_configuration_and_resumes(tmp_path):
