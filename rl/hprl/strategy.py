@@ -21,9 +21,10 @@ configurations) and -> evaluation return of the deterministic policy. `--tensorb
 writes SB3's logger output there (its own scalars plus `hprl/evaluation_return` and
 `hprl/training_return` per chunk).
 
-Checkpoints: the model, its optimisers, SB3's counters and last observations, SAC's replay
-buffer, torch's RNG and the environments' state go to `hprl-<n>.pt` in the run directory
-(the two newest are kept), named by the JSON state, so a resumed run continues the same curve.
+Checkpoints: the model, its optimisers, SB3's counters (SAC's count of gradient steps among
+them, which sets its delayed actor's phase) and last observations, SAC's replay buffer,
+torch's RNG and the environments' state go to `hprl-<n>.pt` in the run directory (the two
+newest are kept), named by the JSON state, so a resumed run continues the same curve.
 """
 
 from __future__ import annotations

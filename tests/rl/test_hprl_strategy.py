@@ -1,6 +1,7 @@
 """`hprl-ppo` / `hprl-sac` as registered strategies: the common result schema plus the learning
 curve, `best.karel` reproduced by `karel eval`, resume equal to an uninterrupted run (PPO, SAC
-and the closed-loop `state` observation), and the tensorboard log."""
+and the closed-loop `state` observation; SAC's delayed actor keeps its phase), and the
+tensorboard log."""
 
 from __future__ import annotations
 
