@@ -1,10 +1,12 @@
 """SAC whose actor and temperature learn only on every N-th gradient step, as HPRL's SAC does.
 
-What the authors' SAC does (HPRL `pretrain/sac_iko/sac.py`, `SACAgent.update`, and the loop
-of `pretrain/sac_trainer_new_vae.py` that calls it): each call samples one batch and steps the
-critic on it; when `step % actor_update_frequency == 0` (10 in `cfg_option_new_vae.py`) it then
-steps the actor on the same batch's observations and, right after, the temperature with that
-actor loss's log-probabilities (`update_actor_and_alpha`: the two always go together); when
+What the authors' SAC does (HPRL at commit 6690f3f: `pretrain/sac_iko/sac.py` lines 104-155,
+`SACAgent.update_actor_and_alpha` and `update`; the loop that calls it,
+`pretrain/sac_trainer_new_vae.py` lines 161-190; the values, `pretrain/cfg_option_new_vae.py`
+lines 271-293): each call samples one batch and steps the critic on it; when
+`step % actor_update_frequency == 0` (10) it then steps the actor on the same batch's
+observations and, right after, the temperature with that actor loss's log-probabilities
+(`update_actor_and_alpha`: the two always go together); when
 `step % critic_target_update_frequency == 0` (20) it moves the target critic towards the
 critic by tau (0.005). `step` is the trainer's loop index: one iteration is one step of all
 16 envs and, once the seed phase is over, exactly one gradient step; the index counts the
@@ -17,20 +19,23 @@ learns; the actor and the temperature learn, on that step's batch, when g is a m
 `target_update_interval`. On an actor step the sequence is exactly SB3's SAC (so interval 1
 with a target interval that SB3 counts the same way is SB3's SAC, bit for bit); on the other
 steps no action is sampled for the actor loss and neither the actor nor the temperature nor
-their optimisers change.
+their optimisers change. The counter is `_n_updates`, so SB3's `save` and `rl.sb3_state`'s
+checkpoints (one of its `COUNTERS`) keep it, and a resumed run keeps its phase.
 
-Two differences from SB3 and one from the authors, on purpose:
+Where it departs from SB3 or from the authors:
 
 - SB3's SAC tests `target_update_interval` against the gradient step's index inside one
   `train` call, which restarts at 0 on every call; with its default of one gradient step per
   call, every gradient step is then a target step whatever the interval says (DLR-RM/
-  stable-baselines3#2158). Here both intervals count over the whole run.
-- The counter is `_n_updates`, so it is saved by SB3's `save` and by `rl.sb3_state`'s
-  checkpoints (one of its `COUNTERS`), and a resumed run keeps its phase.
+  stable-baselines3#2158). Here both intervals count over the whole run, as the authors'.
 - The authors' count starts at their seed phase's length, ours at the first gradient step:
   with their 16 envs and 10^4 seed steps their first actor step is their 6th gradient step
   (iteration 630) and their first target step their 16th (640), ours the 1st; the spacing
   afterwards is the same.
+- The rest of an actor step is SB3's, not the authors': SB3 steps the temperature before the
+  critic (the authors after the actor; both use its old value for that step's losses), on
+  the loss -log(alpha) * (log_prob + target) where the authors use alpha in place of
+  log(alpha), and halves the critic loss.
 """
 
 from __future__ import annotations
