@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -19,6 +21,7 @@ from typing import Any
 from tqdm import tqdm
 
 from karel_lang.errors import KarelError
+from karel_lang.interrupts import Interrupted
 from rl.experiments.cells import run_cell
 from rl.experiments.spec import Cell
 from rl.experiments.store import Store
@@ -51,6 +54,30 @@ def _bar(total: int, options: RunOptions) -> tqdm:
     )
 
 
+_stopping: Any = None  # in a local worker: the pool's "stop" event
+
+
+def _start_worker(stopping: Any) -> None:
+    """A local worker leaves the terminal's process group, so a Ctrl-C reaches only the driver,
+    which then asks each worker exactly once (SIGTERM) to checkpoint its cell and stop. Had the
+    workers got the terminal's SIGINT too, the driver's request would be their second signal,
+    which stops a run at once, without its last checkpoint; and a SIGINT or SIGTERM sent to the
+    driver alone would never reach them."""
+    global _stopping
+    os.setpgrp()
+    _stopping = stopping
+
+
+def _run_cell_in_worker(store_root: str, cell_json: dict[str, Any]) -> dict[str, Any]:
+    if _stopping is not None and _stopping.is_set():  # queued before the interrupt
+        raise KarelError("not started: the run was interrupted")
+    return run_cell(store_root, cell_json, "local")
+
+
+def _raise_interrupted(signum: int, frame: Any) -> None:
+    raise Interrupted(signum)
+
+
 def _run_local(
     store: Store, cells: Sequence[Cell], options: RunOptions, on_done: Callable[[dict], None]
 ) -> list[tuple[str, str]]:
@@ -62,10 +89,18 @@ def _run_local(
     # child that touches them can wait forever on threads that do not exist in it.
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(cells)), mp_context=context)
+    stopping = context.Event()
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(cells)), mp_context=context,
+        initializer=_start_worker, initargs=(stopping,),
+    )  # fmt: skip
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    if in_main_thread:  # SIGTERM (timeout, a cluster's scheduler) stops the run as Ctrl-C does
+        previous = signal.signal(signal.SIGTERM, _raise_interrupted)
     try:
         pending: dict[Future, Cell] = {
-            pool.submit(run_cell, str(store.root), cell.to_json(), "local"): cell for cell in cells
+            pool.submit(_run_cell_in_worker, str(store.root), cell.to_json()): cell
+            for cell in cells
         }
         while pending:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -79,10 +114,17 @@ def _run_local(
                     failed.append((cell.id, f"{type(error).__name__}: {error}"))
                 bar.update(1)
     except KeyboardInterrupt:
-        # The workers got the signal too: each saves its cell's checkpoint and stops.
+        # Queued cells are not started; each running one saves its checkpoint and stops. The
+        # pool keeps its workers in a private table: there is no public way to signal them.
+        stopping.set()
+        for process in list(getattr(pool, "_processes", {}).values()):
+            if process.is_alive():
+                process.terminate()
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
         pool.shutdown(wait=True, cancel_futures=True)
         bar.close()
     return failed

@@ -230,6 +230,9 @@ def _search_detail(
     header += ["median to solve"]
     header += [f"paper: median {sources.ref(r.id, r.source())}" for r in medians]
     header += ["budget unit", "mean used", "executions (one start state)", "evals/s"]
+    logged = any(g.metrics.get("training_return") is not None for g in chosen)
+    if logged:
+        header.append("last-10 training return")
     table = []
     for group in chosen:
         m = group.metrics
@@ -244,8 +247,18 @@ def _search_detail(
         row.append(_num(m.get("evaluations"), 0, thousands=True))
         row.append(_num(m.get("executions"), 0, thousands=True))
         row.append(_num(m.get("evaluations_per_second"), 0, thousands=True))
+        if logged:
+            row.append(_num(m.get("training_return"), 3))
         table.append(row)
     doc.table(header, table)
+    if logged:
+        doc.text(
+            "final ± std is the evaluation return (the best deterministic policy's return on the "
+            "suite's fixed evaluation configurations); last-10 training return is the authors' "
+            "logged metric: the mean return of the last 10 training episodes of the stochastic "
+            "policy at the end of the run, mean over seeds. The comparison tables quote the "
+            "evaluation return."
+        )
     doc.text(
         "@N: mean best return within the first N units of budget; median to solve: over all "
         "seeds, unsolved ones counting as never (– when half or more never solve); "

@@ -65,6 +65,11 @@ def _aggregate_key(params: dict[str, Any]) -> str:
     return json.dumps(keep, sort_keys=True)
 
 
+def _last_training_return(curve: dict[str, Any]) -> float | None:
+    values = [y for _, y in curve.get("training") or [] if y is not None]
+    return values[-1] if values else None
+
+
 def _search_stats(group: Group, records: list[dict[str, Any]], checkpoints: tuple[int, ...]):
     finals = [r["metrics"]["final_return"] for r in records]
     group.n = len(records)
@@ -86,7 +91,13 @@ def _search_stats(group: Group, records: list[dict[str, Any]], checkpoints: tupl
         reached = [v for v in values if v is not None]
         if len(group.curves) == len(records) and len(reached) == len(values):
             at[str(checkpoint)] = statistics.fmean(reached)
+    # The RL strategies' curves also carry the authors' logged metric (mean return of the
+    # last 10 training episodes); its value at the end of each run, when every run has one.
+    last_training = [_last_training_return(curve) for curve in group.curves]
+    logged = [v for v in last_training if v is not None]
+    complete = bool(logged) and len(logged) == len(group.curves) == len(records)
     group.metrics = {
+        "training_return": statistics.fmean(logged) if complete else None,
         "solved": sum(int(r["metrics"].get("solved", 0)) for r in records),
         "median_evaluations_to_solve": None if math.isinf(median) else median,
         "evaluations_per_second": statistics.fmean(rates) if rates else None,

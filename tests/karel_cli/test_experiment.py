@@ -155,3 +155,48 @@ def test_the_ray_backend_runs_on_a_cluster_by_address(grid, tmp_path, ray_cluste
     assert main([*args, "--backend", "ray", "--address", ray_cluster]) == 0
     assert _results(remote) == _results(local) and len(_results(local)) == 6
     assert {r["provenance"]["backend"] for r in Store(remote).done_records()} == {"ray"}
+
+
+LONG = """
+name = "long"
+seeds = [0, 1]
+suites = ["lelis"]
+tasks = ["DoorKey"]
+
+[[methods]]
+label = "HC"
+method = "hc"
+budget = 1000000
+"""
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_to_the_driver_alone_checkpoints_the_running_cell_and_stops(
+    tmp_path, signum
+) -> None:
+    """`kill -INT PID` or `kill -TERM PID` of `karel experiment run` (not of its process
+    group, as a terminal's Ctrl-C would): the running cell saves a checkpoint, the queued one
+    never starts, and the command ends with 128 + signal."""
+    from rl.experiments import CellState, load_experiment
+
+    path = tmp_path / "long.toml"
+    path.write_text(LONG, encoding="utf-8")
+    store = tmp_path / "store"
+    command = [sys.executable, "-m", "karel_cli", "experiment", "run", str(path)]
+    command += ["--store", str(store), "--workers", "1", "--no-progress"]
+    driver = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
+    cells = list(load_experiment(path).cells())
+    checkpoint = Store(store).cell_dir(cells[0].id) / "run" / "checkpoint.json"
+    deadline = time.monotonic() + 180
+    while not checkpoint.exists() and driver.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert checkpoint.exists(), "the first cell never started"
+    os.kill(driver.pid, signum)
+    try:
+        _, err = driver.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        driver.kill()
+        pytest.fail("the driver did not stop within 60 s of the signal")
+    assert driver.returncode == 128 + signum, err
+    states = [Store(store).state(cell) for cell in cells]
+    assert states == [CellState.INTERRUPTED, CellState.MISSING]

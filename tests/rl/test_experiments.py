@@ -339,3 +339,36 @@ reward = "states"
         parse_experiment(bad)
     with pytest.raises(KarelError, match="only the cem method"):
         parse_experiment(path.read_text().replace("targets = 2", "targets = 2\nbudget = 5"))
+
+
+HPRL_TINY = """
+name = "hprl-tiny"
+seeds = [1]
+suites = ["hprl"]
+tasks = ["Maze"]
+checkpoints = [100]
+
+[[methods]]
+label = "PPO"
+method = "hprl-ppo"
+budget = 1024
+"""
+
+
+def test_an_rl_grid_reports_the_evaluation_return_and_the_authors_logged_metric(tmp_path):
+    experiment = parse_experiment(HPRL_TINY)
+    store = Store(tmp_path)
+    cells = list(experiment.cells())
+    run_cells(store, cells, RunOptions(workers=1, progress=False))
+    curve = json.loads((store.cell_dir(cells[0].id) / "curve.json").read_text())
+    logged = [y for _, y in curve["training"] if y is not None]
+    assert logged, "1,024 macro steps end some training episodes"
+    store.save_experiment(experiment)
+    build_report(store, tmp_path / "report")
+    text = (tmp_path / "report" / "results.md").read_text(encoding="utf-8")
+    lines = text.splitlines()
+    at = next(i for i, line in enumerate(lines) if line.startswith("task | @1e2"))
+    assert lines[at].endswith("| last-10 training return")
+    row = next(line for line in lines[at:] if line.startswith("Maze | "))
+    assert row.endswith(f"| {logged[-1]:.3f}")
+    assert "the authors' logged metric" in text
