@@ -7,7 +7,6 @@ import json
 import logging
 import os
 import statistics
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -162,16 +161,12 @@ def _resume_jobs(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[d
 
 
 def _run_parallel(jobs: list[dict[str, Any]], workers: int, quiet: bool) -> list[dict]:
-    """Run jobs in worker processes; on an interrupt, let running ones checkpoint, then stop."""
-    import multiprocessing
-    import signal
-
-    from karel_lang.interrupts import Interrupted
+    """Run jobs in worker processes; on Ctrl-C or SIGTERM the running ones checkpoint and
+    queued seeds never start (karel_lang.workers)."""
+    from karel_lang.workers import worker_pool
 
     results = []
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)))
-    previous = signal.signal(signal.SIGTERM, lambda signum, frame: _raise(Interrupted(signum)))
-    try:
+    with worker_pool(min(workers, len(jobs))) as pool:
         futures = [pool.submit(_run_one, job) for job in jobs]
         for future in futures:
             result = future.result()
@@ -182,21 +177,7 @@ def _run_parallel(jobs: list[dict[str, Any]], workers: int, quiet: bool) -> list
                     result["seed"], result["best_return"], result["evaluations"],
                     result["wall_time"],
                 )  # fmt: skip
-    except KeyboardInterrupt:
-        # Workers stop at their next step boundary with a checkpoint (SIGINT reached them
-        # too from the terminal; SIGTERM is passed on); queued seeds never start.
-        for child in multiprocessing.active_children():
-            child.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        pool.shutdown(wait=True)
     return results
-
-
-def _raise(error: BaseException) -> None:
-    raise error
 
 
 def _cmd_search(args: argparse.Namespace) -> int:

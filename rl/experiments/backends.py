@@ -8,20 +8,17 @@ checkpoint), so Ray may retry a cell whose worker was lost.
 
 from __future__ import annotations
 
-import multiprocessing
 import os
-import signal
 import sys
-import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass
 from typing import Any
 
 from tqdm import tqdm
 
 from karel_lang.errors import KarelError
-from karel_lang.interrupts import Interrupted
+from karel_lang.workers import worker_pool
 from rl.experiments.cells import run_cell
 from rl.experiments.spec import Cell
 from rl.experiments.store import Store
@@ -54,78 +51,30 @@ def _bar(total: int, options: RunOptions) -> tqdm:
     )
 
 
-_stopping: Any = None  # in a local worker: the pool's "stop" event
-
-
-def _start_worker(stopping: Any) -> None:
-    """A local worker leaves the terminal's process group, so a Ctrl-C reaches only the driver,
-    which then asks each worker exactly once (SIGTERM) to checkpoint its cell and stop. Had the
-    workers got the terminal's SIGINT too, the driver's request would be their second signal,
-    which stops a run at once, without its last checkpoint; and a SIGINT or SIGTERM sent to the
-    driver alone would never reach them."""
-    global _stopping
-    os.setpgrp()
-    _stopping = stopping
-
-
-def _run_cell_in_worker(store_root: str, cell_json: dict[str, Any]) -> dict[str, Any]:
-    if _stopping is not None and _stopping.is_set():  # queued before the interrupt
-        raise KarelError("not started: the run was interrupted")
-    return run_cell(store_root, cell_json, "local")
-
-
-def _raise_interrupted(signum: int, frame: Any) -> None:
-    raise Interrupted(signum)
-
-
 def _run_local(
     store: Store, cells: Sequence[Cell], options: RunOptions, on_done: Callable[[dict], None]
 ) -> list[tuple[str, str]]:
     workers = options.workers or os.cpu_count() or 1
     failed: list[tuple[str, str]] = []
     bar = _bar(len(cells), options)
-    # A fresh interpreter per worker (forkserver, else spawn), never a fork of this process:
-    # a fork inherits torch's and numba's thread pools in whatever state they are in, and a
-    # child that touches them can wait forever on threads that do not exist in it.
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    stopping = context.Event()
-    pool = ProcessPoolExecutor(
-        max_workers=min(workers, len(cells)), mp_context=context,
-        initializer=_start_worker, initargs=(stopping,),
-    )  # fmt: skip
-    in_main_thread = threading.current_thread() is threading.main_thread()
-    if in_main_thread:  # SIGTERM (timeout, a cluster's scheduler) stops the run as Ctrl-C does
-        previous = signal.signal(signal.SIGTERM, _raise_interrupted)
+    # On Ctrl-C or SIGTERM each running cell saves its checkpoint and queued ones never start
+    # (karel_lang.workers).
     try:
-        pending: dict[Future, Cell] = {
-            pool.submit(_run_cell_in_worker, str(store.root), cell.to_json()): cell
-            for cell in cells
-        }
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                cell = pending.pop(future)
-                try:
-                    on_done(future.result())
-                except KeyboardInterrupt:
-                    raise
-                except Exception as error:  # one bad cell does not stop the others
-                    failed.append((cell.id, f"{type(error).__name__}: {error}"))
-                bar.update(1)
-    except KeyboardInterrupt:
-        # Queued cells are not started; each running one saves its checkpoint and stops. The
-        # pool keeps its workers in a private table: there is no public way to signal them.
-        stopping.set()
-        for process in list(getattr(pool, "_processes", {}).values()):
-            if process.is_alive():
-                process.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
+        with worker_pool(min(workers, len(cells))) as pool:
+            pending: dict[Future, Cell] = {
+                pool.submit(run_cell, str(store.root), cell.to_json(), "local"): cell
+                for cell in cells
+            }
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    cell = pending.pop(future)
+                    try:
+                        on_done(future.result())
+                    except Exception as error:  # one bad cell does not stop the others
+                        failed.append((cell.id, f"{type(error).__name__}: {error}"))
+                    bar.update(1)
     finally:
-        if in_main_thread:
-            signal.signal(signal.SIGTERM, previous)
-        pool.shutdown(wait=True, cancel_futures=True)
         bar.close()
     return failed
 

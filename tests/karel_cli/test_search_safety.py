@@ -162,3 +162,43 @@ def test_a_damaged_checkpoint_is_a_one_line_error(tmp_path, capsys, damage) -> N
     assert main(["search", "--resume", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("karel search: error: ") and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("target", "signum"),
+    [("driver", signal.SIGINT), ("driver", signal.SIGTERM), ("group", signal.SIGINT)],
+)
+def test_a_signal_checkpoints_a_seed_groups_running_seed(tmp_path, target, signum) -> None:
+    """`kill -INT PID` / `kill -TERM PID` of `karel search --seeds`, or a terminal's Ctrl-C
+    (SIGINT to the whole process group): the running seed gets one request, finishes its step
+    and saves a checkpoint of the work done so far, queued seeds never start, exit 128 + N."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "group"
+    command = [sys.executable, "-m", "karel_cli", "search", "--task", "DoorKey", "--suite",
+               "lelis", "--method", "hc", "--budget", "1000000", "--seeds", "0-2",
+               "--workers", "1", "--out", str(out), "--no-progress"]  # fmt: skip
+    driver = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    checkpoint = out / "seed_0" / CHECKPOINT_FILE
+    deadline = time.monotonic() + 180
+    while not checkpoint.exists() and driver.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert checkpoint.exists(), "the first seed never started"
+    started = json.loads(checkpoint.read_text())["evaluator"]["evaluations"]
+    time.sleep(3)  # some work past the first checkpoint (the next periodic one is 30 s away)
+    if target == "driver":
+        os.kill(driver.pid, signum)
+    else:
+        os.killpg(driver.pid, signum)
+    try:
+        _, err = driver.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(driver.pid, signal.SIGKILL)
+        pytest.fail("the driver did not stop within 60 s of the signal")
+    assert driver.returncode == 128 + signum, err
+    # A worker that got two signals would have stopped at once, keeping the first checkpoint.
+    assert json.loads(checkpoint.read_text())["evaluator"]["evaluations"] > started
+    assert not (out / "seed_0" / RESULT_FILE).exists()
+    assert not (out / "seed_1" / CHECKPOINT_FILE).exists()
+    assert not (out / "seed_2" / CHECKPOINT_FILE).exists()

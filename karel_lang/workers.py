@@ -1,0 +1,100 @@
+"""A process pool for long jobs that stop cleanly when the driving process is interrupted.
+
+Each job (a search seed, an experiment cell) checkpoints and stops on its first SIGINT or
+SIGTERM, and stops at once on a second (`karel_lang.interrupts`). So a worker must receive
+exactly one signal however the driver was stopped: by the terminal's Ctrl-C (which signals the
+whole foreground process group), by `kill -INT PID` or `kill -TERM PID` of the driver alone, or
+by `timeout`. The pool therefore
+
+- starts each worker as a fresh interpreter (forkserver, else spawn), never a fork of the driver,
+  whose torch and numba thread pools a forked child could wait on forever;
+- moves each worker into its own process group, so the terminal's signal reaches the driver
+  only;
+- on an interrupt of the driver, sends each live worker one SIGTERM and marks the pool as
+  stopping, so that a job already queued to a worker is refused instead of started.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import threading
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from contextlib import contextmanager
+from types import FrameType
+from typing import Any
+
+from karel_lang.interrupts import Interrupted
+
+__all__ = ["JobRefused", "WorkerPool", "worker_pool"]
+
+_stopping: Any = None  # in a worker: the pool's "stopping" event
+
+
+class JobRefused(RuntimeError):
+    """A queued job that a stopping pool did not start."""
+
+
+def _start_worker(stopping: Any) -> None:
+    global _stopping
+    os.setpgrp()
+    _stopping = stopping
+
+
+def _call(function: Callable[..., Any], args: tuple[Any, ...]) -> Any:
+    if _stopping is not None and _stopping.is_set():
+        raise JobRefused("not started: the run was interrupted")
+    return function(*args)
+
+
+class WorkerPool:
+    """The pool of `worker_pool()`: `submit` jobs (picklable top-level functions)."""
+
+    def __init__(self, workers: int) -> None:
+        methods = multiprocessing.get_all_start_methods()
+        context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        self._stopping = context.Event()
+        self._pool = ProcessPoolExecutor(
+            max_workers=workers, mp_context=context,
+            initializer=_start_worker, initargs=(self._stopping,),
+        )  # fmt: skip
+
+    def submit(self, function: Callable[..., Any], *args: Any) -> Future:
+        return self._pool.submit(_call, function, args)
+
+    def stop(self) -> None:
+        """Ask each running job once to checkpoint and stop; refuse the queued ones."""
+        self._stopping.set()
+        # The executor keeps its processes in a private table: there is no public way to
+        # signal them.
+        for process in list(getattr(self._pool, "_processes", {}).values()):
+            if process.is_alive():
+                process.terminate()  # SIGTERM
+
+    def shutdown(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _raise_interrupted(signum: int, frame: FrameType | None) -> None:
+    raise Interrupted(signum)
+
+
+@contextmanager
+def worker_pool(workers: int) -> Iterator[WorkerPool]:
+    """A `WorkerPool` of `workers` processes for the block. Inside it SIGTERM of the driver
+    raises `Interrupted` as Ctrl-C raises KeyboardInterrupt; either one leaving the block stops
+    the workers' jobs cleanly (each saves its checkpoint) before it propagates."""
+    pool = WorkerPool(workers)
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_interrupted) if in_main_thread else None
+    try:
+        yield pool
+    except KeyboardInterrupt:
+        pool.stop()
+        raise
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
+        pool.shutdown()
