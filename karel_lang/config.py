@@ -147,7 +147,7 @@ def add_config_arguments(
         limits = _range_text(f.metadata)
         help_text = (
             f"{f.metadata.get('help', '')} (default: {default}{'; ' + limits if limits else ''})"
-        )
+        ).replace("%", "%%")  # argparse formats help with %: a literal one must be doubled
         if kind is bool:
             parser.add_argument(
                 flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None,

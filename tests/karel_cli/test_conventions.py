@@ -166,3 +166,25 @@ def test_a_shell_completion_script_names_the_commands(capsys) -> None:
     assert stop.value.code == 0
     script = capsys.readouterr().out
     assert "complete" in script and "search" in script and "train-vae" in script
+
+
+def _parsers(parser, path=()):
+    import argparse
+
+    yield path, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, child in action.choices.items():
+                yield from _parsers(child, (*path, name))
+
+
+def test_every_command_has_a_help_that_formats() -> None:
+    """`karel CMD [SUB] --help` for every command: a help text with a stray % once crashed it."""
+    from karel_cli.app import build_parser
+
+    commands = list(_parsers(build_parser()))
+    assert len(commands) > 20
+    for path, parser in commands:
+        text = parser.format_help()
+        assert text.startswith("usage: "), path
+    assert "3% faster" in " ".join(dict(commands)[("train-vae",)].format_help().split())
