@@ -99,8 +99,8 @@ def solve_distribution(groups: Sequence[Group], path: Path, title: str) -> str |
     drawn = [g for g in groups if g.status in (RAN, PARTIAL) and g.metrics.get("to_solve")]
     if not any(n is not None for g in drawn for n in g.metrics["to_solve"]):
         return None  # no seed solved its task: no dot to draw on the log scale
-        return None
-    figure, axes = plt.subplots(figsize=(7.5, 4.2))
+    # Wide enough for one readable task name per column.
+    figure, axes = plt.subplots(figsize=(max(7.5, 0.95 * len(drawn) + 1.0), 4.2))
     rng = np.random.default_rng(0)  # jitter only
     labels = []
     for index, group in enumerate(drawn):
@@ -111,11 +111,16 @@ def solve_distribution(groups: Sequence[Group], path: Path, title: str) -> str |
             axes.hlines(statistics.median(solved), index - 0.3, index + 0.3, color="black")
         labels.append(f"{group.key['task']}\n{len(solved)}/{group.n}")
     axes.set_xticks(range(len(drawn)), labels, fontsize=7)
+    axes.set_xlim(-0.6, len(drawn) - 0.4)
     axes.set_yscale("log")
     plain = matplotlib.ticker.FuncFormatter(lambda value, _: f"{value:,.0f}")
     axes.yaxis.set_major_formatter(plain)
-    axes.yaxis.set_minor_formatter(plain)
-    axes.tick_params(axis="y", which="minor", labelsize=7)
+    solved_counts = [n for g in drawn for n in g.metrics["to_solve"] if n is not None]
+    if max(solved_counts) / min(solved_counts) < 100:  # few decades: label the minor ticks too
+        axes.yaxis.set_minor_formatter(plain)
+        axes.tick_params(axis="y", which="minor", labelsize=7)
+    else:
+        axes.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     axes.set_ylabel("evaluations to reach 1.0")
     axes.set_title(title)
     axes.grid(alpha=0.3, axis="y")
