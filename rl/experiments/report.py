@@ -204,6 +204,17 @@ def _search_section(
             chosen = [g for g in entries if g.label == entry.label and g.key["suite"] == suite
                       and g.key["budget"] == budget]  # fmt: skip
             _search_detail(doc, experiment, entry, suite, label, budget, chosen, sources, out)
+    # Dense against episodic reward: one figure over the entries that differ in their reward
+    # (each is its own method entry, so a per-entry figure would show one curve).
+    rewarded = [g for g in entries if g.key.get("config", {}).get("reward")]
+    if len({g.key["config"]["reward"] for g in rewarded}) > 1:
+        doc.heading(3, "Dense against episodic reward")
+        title = experiment.title or "Dense against episodic reward"
+        caption = _figure(
+            doc, out, f"{experiment.name}-reward.png", figures.dense_vs_episodic, rewarded, title
+        )
+        if caption is None:
+            doc.text("No run of these entries is in the store yet, so the figure is missing.")
     if sources.order:
         doc.text("Sources:")
         doc.items(sources.lines())
@@ -283,8 +294,6 @@ def _search_detail(
                 "The distribution of evaluations to solve needs the per-seed runs; the store "
                 "holds only imported summaries for this grid, so that figure is missing."
             )
-    if any(g.key.get("config", {}).get("reward") for g in chosen):
-        _figure(doc, out, f"{stem}-reward.png", figures.dense_vs_episodic, chosen, title)
 
 
 def _figure(

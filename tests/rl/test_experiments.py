@@ -372,3 +372,48 @@ def test_an_rl_grid_reports_the_evaluation_return_and_the_authors_logged_metric(
     row = next(line for line in lines[at:] if line.startswith("Maze | "))
     assert row.endswith(f"| {logged[-1]:.3f}")
     assert "the authors' logged metric" in text
+
+
+REWARDS_TINY = """
+name = "rewards-tiny"
+title = "Dense against episodic, tiny"
+seeds = [1]
+suites = ["hprl"]
+tasks = ["Maze"]
+
+[[methods]]
+label = "dense"
+method = "hprl-ppo"
+budget = 1024
+config = { reward = "dense" }
+
+[[methods]]
+label = "episodic"
+method = "hprl-ppo"
+budget = 1024
+config = { reward = "episodic" }
+"""
+
+
+def test_the_dense_against_episodic_figure_draws_both_rewards(tmp_path, monkeypatch):
+    from rl.experiments import figures
+
+    experiment = parse_experiment(REWARDS_TINY)
+    store = Store(tmp_path)
+    run_cells(store, list(experiment.cells()), RunOptions(workers=1, progress=False))
+    store.save_experiment(experiment)
+    drawn: list[list[str]] = []
+    plot = figures.dense_vs_episodic
+
+    def spy(groups, path, title):
+        drawn.append(sorted(g.key["config"]["reward"] for g in groups))
+        return plot(groups, path, title)
+
+    monkeypatch.setattr(figures, "dense_vs_episodic", spy)
+    build_report(store, tmp_path / "report")
+    assert drawn == [["dense", "episodic"]]
+    text = (tmp_path / "report" / "results.md").read_text(encoding="utf-8")
+    assert text.count("with dense and with episodic reward") == 2  # the image and its caption
+    figure = tmp_path / "report" / "figures" / "rewards-tiny-reward.png"
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "figures/rewards-tiny-reward.png" in text
