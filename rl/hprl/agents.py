@@ -21,11 +21,14 @@ Presets, each with its source:
   1024.
 - `default`: this project's choice for a 2-core budget of at most 2.5M macro steps, tuned on
   StairClimber (the known-answer test; `tests/rl/test_hprl_learning.py`): lr 3e-3, 16 envs x
-  32 steps, 10 epochs of 4 minibatches (128), clip 0.8, no entropy bonus, log-std initialised
+  32 steps, 10 epochs of 4 minibatches (128), clip 0.4, no entropy bonus, log-std initialised
   to -0.8, the rest as `hprl-code`. Why: the action is 64-d, so a sample's log-probability
   ratio moves about 8 (= sqrt 64) times faster than one coordinate of the mean, and PPO's clip
-  0.2 then allows about 0.03 sigma of movement per update; clip 0.8 and 10 epochs let the mean
-  move to a solving latent in a few thousand macro steps. A log-std of -0.8 (sigma 0.45,
+  0.2 then allows about 0.03 sigma of movement per update; a wider clip and 10 epochs let the
+  mean move to a solving latent in a few thousand macro steps. Clip 0.8 moved it faster but
+  left 3 of 7 StairClimber seeds on programs that solve only some configurations; clip 0.4
+  solves all 7 within 20,480 macro steps and is no worse on Maze
+  (`benchmarks/hprl_presets.py`). A log-std of -0.8 (sigma 0.45,
   pre-tanh) matches the spread of the VAE's program embeddings (their mu has a standard
   deviation of about 0.45 per dimension, tanh(mu) 0.38), where sigma 1 draws latents mostly
   from outside them. An entropy bonus only keeps sigma high. Not yet tuned against the
@@ -137,7 +140,7 @@ PPO_PRESETS: dict[str, PPOSettings] = {
         n_steps=32,
         n_epochs=10,
         batch_size=128,
-        clip_range=0.8,
+        clip_range=0.4,
         ent_coef=0.0,
         ent_coef_one_stroke=0.0,
         log_std_init=-0.8,

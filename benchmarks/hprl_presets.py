@@ -1,0 +1,94 @@
+"""How often the `default` PPO preset (and variants of it) solves a task in a short budget.
+
+    .venv/bin/python benchmarks/hprl_presets.py --task StairClimber --budget 20480 \
+        --seeds 0-6 --variant 'clip 0.8={"clip_range": 0.8}' \
+        --variant 'clip 0.4={"clip_range": 0.4}' \
+        --json benchmarks/results/hprl_presets_stairclimber.json
+
+Each variant replaces fields of `rl.hprl.agents.PPO_PRESETS["default"]` (a JSON object of
+`PPOSettings` fields; `default={}` is the preset as shipped) and runs `hprl-ppo` on the task for
+each seed, as `karel search --method hprl-ppo --budget N --seed S` does (a run stops once its
+deterministic policy solves the suite's evaluation configurations). The table gives, per
+variant, the seeds solved, the mean best evaluation return and the median macro steps to solve
+(over solved seeds). These are learning outcomes, not timings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import statistics
+import sys
+from pathlib import Path
+from typing import Any
+
+from karel_lang.config import parse_seeds
+from rl.evaluate import Evaluator
+from rl.hprl import agents
+from synth.runner import RunSpec, run_search
+
+
+def _variant(text: str) -> tuple[str, dict[str, Any]]:
+    name, _, fields = text.partition("=")
+    if not fields:
+        raise argparse.ArgumentTypeError(f"expected NAME=JSON, got {text!r}")
+    return name, json.loads(fields)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--task", default="StairClimber")
+    parser.add_argument("--suite", default="hprl")
+    parser.add_argument("--budget", type=int, default=20480, help="macro steps per run")
+    parser.add_argument("--seeds", default="0-6")
+    parser.add_argument(
+        "--variant", type=_variant, action="append",
+        help="NAME=JSON: PPOSettings fields to replace in the default preset (repeatable)",
+    )  # fmt: skip
+    parser.add_argument("--json", type=Path, help="write the runs and the table here")
+    args = parser.parse_args(argv)
+    variants = dict(args.variant or [("default", {})])
+    shipped = agents.PPO_PRESETS["default"]
+    rows, runs = [], []
+    try:
+        for name, fields in variants.items():
+            agents.PPO_PRESETS["default"] = dataclasses.replace(shipped, **fields)
+            outcomes = []
+            for seed in parse_seeds(args.seeds):
+                score = Evaluator(args.task, args.suite)
+                spec = RunSpec("hprl-ppo", score.search_problem(), args.budget, seed, {})
+                result = run_search(spec, score, progress=False)
+                outcome = {"variant": name, "fields": fields, "seed": seed,
+                           "best_return": result.best_return,
+                           "macro_steps_to_solve": result.evaluations_to_solve()}  # fmt: skip
+                outcomes.append(outcome)
+                runs.append(outcome)
+            solved = [o["macro_steps_to_solve"] for o in outcomes if o["macro_steps_to_solve"]]
+            rows.append({
+                "variant": name, "fields": fields, "seeds": len(outcomes), "solved": len(solved),
+                "mean_best_return": statistics.fmean(o["best_return"] for o in outcomes),
+                "median_macro_steps_to_solve": statistics.median(solved) if solved else None,
+            })  # fmt: skip
+    finally:
+        agents.PPO_PRESETS["default"] = shipped
+    print(f"{args.task} ({args.suite}), {args.budget:,} macro steps per run")
+    print(f"{'variant':<16} {'solved':>8} {'mean best':>10} {'median to solve':>16}")
+    for row in rows:
+        median = row["median_macro_steps_to_solve"]
+        print(
+            f"{row['variant']:<16} {row['solved']:>4}/{row['seeds']:<3} "
+            f"{row['mean_best_return']:>10.3f} {'–' if median is None else f'{median:,.0f}':>16}"
+        )
+    if args.json:
+        payload = {
+            "task": args.task, "suite": args.suite, "budget": args.budget, "rows": rows,
+            "runs": runs,
+            "command": " ".join(["python", "benchmarks/hprl_presets.py", *sys.argv[1:]]),
+        }  # fmt: skip
+        args.json.write_text(json.dumps(payload, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
