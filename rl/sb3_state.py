@@ -63,5 +63,15 @@ def save_blob(path: Path, blob: dict[str, Any]) -> None:
     temporary.replace(path)
 
 
+def save_numbered_blob(directory: Path, prefix: str, number: int, blob: dict[str, Any]) -> str:
+    """Save checkpoint number `number` as DIRECTORY/PREFIX-NUMBER.pt (atomically) and delete
+    number - 2, so the two newest stay: the one a resume reads and the one before it. The file
+    name, for the run's checkpoint.json."""
+    name = f"{prefix}-{number}.pt"
+    save_blob(directory / name, blob)
+    (directory / f"{prefix}-{number - 2}.pt").unlink(missing_ok=True)
+    return name
+
+
 def load_blob(path: Path) -> dict[str, Any]:
     return torch.load(path, weights_only=False)

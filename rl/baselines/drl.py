@@ -23,7 +23,6 @@ two newest are kept), so a resumed run continues the same curve.
 from __future__ import annotations
 
 import dataclasses
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -33,7 +32,7 @@ from karel_lang.errors import KarelError, KarelValueError
 from rl.baselines.agents import settings_for
 from rl.baselines.trainer import PolicyTrainer, set_threads
 from rl.evaluate import resolve_task
-from rl.sb3_state import load_blob, save_blob
+from rl.sb3_state import load_blob, save_numbered_blob
 from synth.api import Strategy
 
 __all__ = ["DeepRL", "DeepRLAbs"]
@@ -90,7 +89,6 @@ class _DeepRLStrategy(Strategy):
             previous_action=self._previous_action(), tensorboard=self.config.tensorboard,
         )  # fmt: skip
         self.next_eval = self.config.eval_every
-        self.files: deque[str] = deque()
         self.saves = 0
 
     def step(self) -> None:
@@ -151,11 +149,9 @@ class _DeepRLStrategy(Strategy):
         if self.workdir is None:
             return {}
         self.saves += 1
-        name = f"{self.checkpoint_prefix}-{self.saves}.pt"
-        save_blob(Path(self.workdir) / name, self.trainer.state())
-        self.files.append(name)
-        while len(self.files) > 2:
-            (Path(self.workdir) / self.files.popleft()).unlink(missing_ok=True)
+        name = save_numbered_blob(
+            Path(self.workdir), self.checkpoint_prefix, self.saves, self.trainer.state()
+        )
         return {
             "file": name, "saves": self.saves, "seed": self.seed, "next_eval": self.next_eval,
         }  # fmt: skip
@@ -169,7 +165,6 @@ class _DeepRLStrategy(Strategy):
         self.trainer.load_state(load_blob(Path(self.workdir) / state["file"]))
         self.next_eval = int(state["next_eval"])
         self.saves = int(state["saves"])
-        self.files = deque([state["file"]])
 
 
 class DeepRL(_DeepRLStrategy):

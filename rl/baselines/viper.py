@@ -49,7 +49,7 @@ from rl.baselines.drl import BEST_POLICY, EVAL_POLICIES
 from rl.baselines.trainer import PolicyTrainer, set_threads
 from rl.baselines.tree_program import tree_program
 from rl.evaluate import resolve_task
-from rl.sb3_state import load_blob, save_blob
+from rl.sb3_state import load_blob, save_numbered_blob
 from rl.vec_env import KarelVecEnv
 from synth.api import Strategy
 from synth.evaluator import SearchFinished
@@ -365,7 +365,6 @@ class Viper(Strategy):
         if self.workdir is None:
             return {}
         self.saves += 1
-        name = f"viper-{self.saves}.pt"
         blob = {
             "trainer": self.trainer.state(),
             "env": self.env.state_dict(),
@@ -376,9 +375,7 @@ class Viper(Strategy):
             "tree": self.tree,
             "best_tree": self.best_tree,
         }
-        save_blob(Path(self.workdir) / name, blob)
-        previous = Path(self.workdir) / f"viper-{self.saves - 2}.pt"
-        previous.unlink(missing_ok=True)
+        name = save_numbered_blob(Path(self.workdir), "viper", self.saves, blob)
         return {
             "file": name, "saves": self.saves, "seed": self.seed, "phase": self.phase,
             "next_eval": self.next_eval, "best_value": self.best_value,

@@ -29,7 +29,6 @@ newest are kept), named by the JSON state, so a resumed run continues the same c
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -47,7 +46,12 @@ from rl.hprl.agents import PPO_PRESETS, SAC_PRESETS, make_ppo, make_sac, preset
 from rl.hprl.config import INVALID_REWARD, MetaEnvConfig
 from rl.hprl.decoders import VaeDecoder, as_program
 from rl.hprl.meta_env import MetaBatch, MetaVecEnv, composed_program
-from rl.sb3_state import load_blob, restore_training_state, save_blob, training_state
+from rl.sb3_state import (
+    load_blob,
+    restore_training_state,
+    save_numbered_blob,
+    training_state,
+)
 from synth.api import Strategy
 
 __all__ = ["HprlPPO", "HprlSAC"]
@@ -87,7 +91,6 @@ class _HprlStrategy(Strategy):
         self.env = MetaVecEnv(self.batch)
         self.model = self._make_model(seed)
         self.curve: list[tuple[int, float | None, float]] = []
-        self.files: deque[str] = deque()
         self.saves = 0
 
     def _n_envs(self) -> int:
@@ -213,16 +216,12 @@ class _HprlStrategy(Strategy):
         if self.workdir is None:
             return {}
         self.saves += 1
-        name = f"hprl-{self.saves}.pt"
         blob = {
             **training_state(self.model),
             "extra": self._extra_state(),
             "env": self.env.state_dict(),
         }
-        save_blob(Path(self.workdir) / name, blob)
-        self.files.append(name)
-        while len(self.files) > 2:
-            (Path(self.workdir) / self.files.popleft()).unlink(missing_ok=True)
+        name = save_numbered_blob(Path(self.workdir), "hprl", self.saves, blob)
         return {"file": name, "saves": self.saves, "curve": self.curve, "seed": self.seed}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -236,7 +235,6 @@ class _HprlStrategy(Strategy):
         self._load_extra_state(blob["extra"])
         self.env.load_state_dict(blob["env"])
         self.saves = int(state["saves"])
-        self.files = deque([state["file"]])
         self.curve = [(int(n), t, float(e)) for n, t, e in state["curve"]]
 
     def _extra_state(self) -> dict[str, Any]:
