@@ -45,6 +45,7 @@ from karel_lang.config import (
 )
 from karel_lang.errors import KarelError, missing_dependency
 from synth.vae.config import PRESETS, ModelConfig, TrainConfig, preset
+from synth.vae.shipped import MODEL_HELP
 
 C = TypeVar("C")
 
@@ -186,14 +187,14 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
     _require_torch("eval-vae")
     import torch
 
-    from synth.latent_search import DEFAULT_MODEL_DIR
     from synth.vae.checkpoint import load_model
     from synth.vae.data import load_split
+    from synth.vae.shipped import model_directory
     from synth.vae.train import reconstruction_metrics
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    model_dir = args.model or str(DEFAULT_MODEL_DIR)
+    model_dir = model_directory(args.model)
     model = load_model(model_dir)
     data, semantics = load_split(
         args.data,
@@ -275,9 +276,7 @@ def _register_eval(subparsers: argparse._SubParsersAction) -> None:
         "as HPRL's Table 4 does.",
     )
     _add_data_argument(parser)
-    parser.add_argument(
-        "--model", metavar="MODEL_DIR", help="model directory (default: the shipped model)"
-    )
+    parser.add_argument("--model", metavar="MODEL", help=MODEL_HELP)
     parser.add_argument(
         "--split", default="validation", choices=("train", "validation"),
         help="which split to measure (default: validation)",

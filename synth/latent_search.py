@@ -39,7 +39,6 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -50,6 +49,7 @@ from karel_lang.errors import KarelError, missing_dependency
 from karel_lang.printer import to_line
 from synth.api import CEMSettings, Strategy
 from synth.evaluator import SearchFinished
+from synth.vae.shipped import DEFAULT_MODEL, MODEL_HELP, PRETRAINED_DIR, model_directory
 
 __all__ = [
     "CEM_DEFAULTS",
@@ -62,8 +62,8 @@ __all__ = [
     "initial_mean",
 ]
 
-DEFAULT_MODEL_DIR = Path(__file__).resolve().parent / "vae" / "pretrained" / "hprl-64"
-"""Where a shipped model is looked for when `--model` is not given."""
+DEFAULT_MODEL_DIR = PRETRAINED_DIR / DEFAULT_MODEL
+"""The shipped model used when `--model` is not given."""
 
 
 CEM_DEFAULTS = CEMSettings(384, 1.0, 0.2, False, "normal")
@@ -104,15 +104,13 @@ def _load_model(directory: str | None) -> Any:
     """The VAE of `directory` (default: the shipped one), loaded once per process."""
     from synth.vae.checkpoint import model_file
 
-    if directory is None:
-        if not (DEFAULT_MODEL_DIR / "model.pt").exists():
-            raise KarelError(
-                "latent search needs a trained VAE: pass --model MODEL_DIR (train one with "
-                f"`karel train-vae --data DIR --out MODEL_DIR`); no shipped model at "
-                f"{DEFAULT_MODEL_DIR}"
-            )
-        directory = str(DEFAULT_MODEL_DIR)
-    file = model_file(directory)
+    if directory is None and not (DEFAULT_MODEL_DIR / "model.pt").exists():
+        raise KarelError(
+            "latent search needs a trained VAE: pass --model MODEL_DIR (train one with "
+            f"`karel train-vae --data DIR --out MODEL_DIR`); no shipped model at "
+            f"{DEFAULT_MODEL_DIR}"
+        )
+    file = model_file(model_directory(directory))
     stamp = file.stat().st_mtime_ns if file.exists() else 0
     return _cached_model(str(file.resolve()), stamp)
 
@@ -140,7 +138,7 @@ class _LatentStrategy(Strategy):
         return self.rng.standard_normal((*shape, self.latent))
 
 
-_MODEL_HELP = "VAE model directory (karel train-vae --out); default: the shipped model"
+_MODEL_HELP = MODEL_HELP
 _SQUASH_HELP = "apply tanh to latents before decoding (the references decode them as they are)"
 _POPULATION_HELP = "latents per iteration (None: cem the paper's per-task S, cebs 64)"
 _SIGMA_HELP = "standard deviation of the sampling noise (None: cem per task, cebs 0.25)"

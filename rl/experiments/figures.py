@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import statistics
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -50,7 +51,10 @@ def _curve_mean(group: Group, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
         row = [best_at(curve["points"], x) for x in xs]
         values.append([np.nan if v is None else v for v in row])
     table = np.array(values, dtype=float)
-    with np.errstate(all="ignore"):
+    # Points before a seed's first evaluation are NaN; a column with no seed yet is NaN too,
+    # which numpy warns about (a RuntimeWarning, not a floating-point state).
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
         return np.nanmean(table, 0), np.nanmin(table, 0), np.nanmax(table, 0)
 
 

@@ -51,6 +51,7 @@ from typing import Any
 
 from karel_lang.config import parse_seeds, validate_config
 from karel_lang.errors import KarelError
+from synth.vae.shipped import model_directory
 
 __all__ = [
     "Cell",
@@ -166,9 +167,8 @@ def _digest(path: str, stamp: int) -> str:
 def model_digest(directory: str | None) -> str:
     """A short hash of a model directory's `model.pt` (None: the shipped model), so that a
     retrained model makes new cells; "absent" when there is no such file."""
-    from synth.latent_search import DEFAULT_MODEL_DIR
-
-    file = Path(directory or DEFAULT_MODEL_DIR) / "model.pt"
+    path = model_directory(directory)
+    file = path / "model.pt" if path.is_dir() else path
     if not file.is_file():
         return "absent"
     return _digest(str(file.resolve()), file.stat().st_mtime_ns)

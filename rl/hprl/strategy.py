@@ -53,6 +53,7 @@ from rl.sb3_state import (
     training_state,
 )
 from synth.api import Strategy
+from synth.vae.shipped import MODEL_HELP
 
 __all__ = ["HprlPPO", "HprlSAC"]
 
@@ -252,7 +253,7 @@ class _Common:
     observation: str = option("open-loop", "open-loop (HPRL's code) or state (the paper's text)")
     max_actions: int = option(-1, "sub-program action cap: -1 the task's, 0 none, n > 0 n")
     sample_decoding: bool = option(False, "sample sub-program tokens instead of greedy decoding")
-    model: str = option("", "VAE model directory (default: the shipped hprl-64)")
+    model: str = option("", MODEL_HELP)
     tensorboard: str = option("", "directory for SB3's tensorboard log (empty: none)")
 
 

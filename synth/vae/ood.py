@@ -281,11 +281,11 @@ def reconstruct(
 def _encode_decode(model_dir: str | None, targets: Sequence[Target]) -> list[Program]:
     import torch
 
-    from synth.latent_search import DEFAULT_MODEL_DIR
     from synth.vae.checkpoint import load_model
     from synth.vae.decode import decode_latents
+    from synth.vae.shipped import model_directory
 
-    model = load_model(model_dir or DEFAULT_MODEL_DIR)
+    model = load_model(model_directory(model_dir))
     ids = encode_batch([t.program for t in targets], model.vocab)
     lengths = (ids != model.vocab.pad_id).sum(axis=1)
     with torch.no_grad():

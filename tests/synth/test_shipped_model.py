@@ -58,3 +58,25 @@ def test_karel_search_cem_uses_the_shipped_model_by_default(tmp_path: Path, caps
     assert result["method"] == "cem" and 0 < result["evaluations"] <= 300
     assert result["config"]["model"] is None  # the default: the shipped model
     assert (tmp_path / "best.karel").exists()
+
+
+def test_a_model_option_takes_a_shipped_models_name_or_a_path(tmp_path: Path, monkeypatch) -> None:
+    from synth.vae.shipped import PRETRAINED_DIR, model_directory, shipped_models
+
+    assert "hprl-64" in shipped_models()
+    assert model_directory(None) == DEFAULT_MODEL_DIR == PRETRAINED_DIR / "hprl-64"
+    monkeypatch.chdir(tmp_path)
+    assert model_directory("hprl-64") == PRETRAINED_DIR / "hprl-64"
+    (tmp_path / "hprl-64").mkdir()  # a local directory of that name wins over the shipped one
+    assert model_directory("hprl-64") == Path("hprl-64")
+    assert model_directory("no-such-model") == Path("no-such-model")  # the loader names it
+    assert model_directory("models/hprl-64") == Path("models/hprl-64")  # a path, not a name
+
+
+def test_karel_search_cem_takes_the_shipped_model_by_name(tmp_path: Path, capsys) -> None:
+    argv = ["search", "--method", "cem", "--task", "StairClimber", "--budget", "100",
+            "--seed", "0", "--model", "hprl-64", "--out", str(tmp_path / "run"),
+            "--no-progress", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["config"]["model"] == "hprl-64" and 0 < result["evaluations"] <= 100
