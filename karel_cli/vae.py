@@ -194,7 +194,7 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    model_dir = model_directory(args.model)
+    model_dir = str(model_directory(args.model))
     model = load_model(model_dir)
     data, semantics = load_split(
         args.data,
