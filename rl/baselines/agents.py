@@ -152,9 +152,24 @@ def make_env(
 
 
 def make_agent(
-    env: VecEnv, settings: AgentSettings, *, recurrent: bool, seed: int, **kwargs: Any
+    env: VecEnv,
+    settings: AgentSettings,
+    *,
+    recurrent: bool,
+    seed: int,
+    reference: bool = False,
+    **kwargs: Any,
 ) -> Any:
-    """PPO with GridCNN (DRL) or RecurrentPPO with an LSTM (DRL-abs) over `env`."""
+    """PPO with GridCNN (DRL) or RecurrentPPO with an LSTM (DRL-abs) over `env`.
+
+    Two implementation choices make training faster without changing what it computes:
+    fused Adam (one kernel for the whole update in place of a loop over the parameters; the
+    same update up to float rounding) and, for the LSTM, `rl.recurrent.WholeSequenceLstmPolicy`
+    (the library's policy with its LSTM run over whole sequences; the same outputs, gradients
+    equal up to float rounding). `reference=True` builds the libraries' own policy and
+    optimizer loop instead, the slow original the tests and `benchmarks/drl_training.py`
+    compare with."""
+    speed: dict[str, Any] = {} if reference else {"optimizer_kwargs": {"fused": True}}
     common: dict[str, Any] = dict(
         learning_rate=settings.learning_rate, n_steps=settings.n_steps,
         batch_size=settings.batch_size, n_epochs=settings.n_epochs, gamma=settings.gamma,
@@ -165,11 +180,14 @@ def make_agent(
     if recurrent:
         from sb3_contrib import RecurrentPPO
 
-        policy_kwargs = {"lstm_hidden_size": settings.lstm_hidden_size}
-        return RecurrentPPO("MlpLstmPolicy", env, policy_kwargs=policy_kwargs, **common)
+        from rl.recurrent import WholeSequenceLstmPolicy
+
+        policy_kwargs = {"lstm_hidden_size": settings.lstm_hidden_size, **speed}
+        policy = "MlpLstmPolicy" if reference else WholeSequenceLstmPolicy
+        return RecurrentPPO(policy, env, policy_kwargs=policy_kwargs, **common)
     from stable_baselines3 import PPO
 
-    return PPO("CnnPolicy", env, policy_kwargs=karel_policy_kwargs(), **common)
+    return PPO("CnnPolicy", env, policy_kwargs=karel_policy_kwargs(**speed), **common)
 
 
 # act(observations, state, episode_starts) -> (actions, state): a deterministic policy.

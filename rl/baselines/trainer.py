@@ -51,6 +51,7 @@ class PolicyTrainer:
         seed: int,
         previous_action: bool = False,
         tensorboard: str = "",
+        reference: bool = False,
     ) -> None:
         self.task = task
         self.settings = settings
@@ -61,7 +62,10 @@ class PolicyTrainer:
             task, settings.n_envs, observation, seed=seed, previous_action=previous_action
         )
         extra = {"tensorboard_log": tensorboard} if tensorboard else {}
-        self.model = make_agent(self.env, settings, recurrent=recurrent, seed=seed, **extra)
+        # reference: the libraries' own (slower) policy and optimizer (`make_agent`).
+        self.model = make_agent(
+            self.env, settings, recurrent=recurrent, seed=seed, reference=reference, **extra
+        )
         self.curve: list[CurvePoint] = []
         self.best_return = float("-inf")
         self.best_parameters: dict[str, Any] | None = None
