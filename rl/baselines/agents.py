@@ -169,7 +169,9 @@ def make_agent(
     equal up to float rounding). `reference=True` builds the libraries' own policy and
     optimizer loop instead, the slow original the tests and `benchmarks/drl_training.py`
     compare with."""
-    speed: dict[str, Any] = {} if reference else {"optimizer_kwargs": {"fused": True}}
+    # SB3 gives Adam eps=1e-5 (not torch's 1e-8) only when no optimizer_kwargs are passed:
+    # passing {"fused": True} alone would change it.
+    speed: dict[str, Any] = {} if reference else {"optimizer_kwargs": {"fused": True, "eps": 1e-5}}
     common: dict[str, Any] = dict(
         learning_rate=settings.learning_rate, n_steps=settings.n_steps,
         batch_size=settings.batch_size, n_epochs=settings.n_epochs, gamma=settings.gamma,
