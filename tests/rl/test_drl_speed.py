@@ -15,6 +15,7 @@ from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from torch import nn
 
 from rl.baselines.agents import make_agent, make_env, settings_for
+from rl.baselines.trainer import PolicyTrainer
 from rl.recurrent import WholeSequenceLstmPolicy, process_sequence
 from rl.tasks import get_task
 
@@ -135,3 +136,29 @@ def test_a_ppo_update_with_fused_adam_ends_at_the_librarys_parameters(recurrent)
         torch.testing.assert_close(have[name], want[name], rtol=1e-4, atol=1e-6)
         moved = max(moved, float((want[name] - start[name]).abs().max()))
     assert moved > 1e-4  # the update changed the parameters
+
+
+@pytest.mark.parametrize("recurrent", [False, True], ids=["drl", "drl-abs"])
+def test_a_checkpoint_of_the_library_agent_resumes_in_the_fast_one(recurrent):
+    """Checkpoints written before the fast agents (the libraries' policy and Adam) load and
+    keep training: the parameters and optimizer state are the same names and shapes."""
+    task = get_task("Maze", "hprl")
+    settings = dataclasses.replace(
+        settings_for("fast", recurrent, n_envs=4), n_epochs=1, batch_size=128
+    )
+    observation = "perceptions" if recurrent else "grid"
+    trainers = [
+        PolicyTrainer(
+            task, settings, recurrent=recurrent, observation=observation, seed=0,
+            reference=reference,
+        )  # fmt: skip
+        for reference in (True, False)
+    ]
+    trainers[0].train()
+    trainers[1].load_state(trainers[0].state())
+    assert trainers[1].steps == trainers[0].steps
+    for want, have in zip(
+        trainers[0].model.policy.parameters(), trainers[1].model.policy.parameters(), strict=True
+    ):
+        assert torch.equal(have, want)
+    assert trainers[1].train() == trainers[1].chunk
