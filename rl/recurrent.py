@@ -45,7 +45,8 @@ def process_sequence(
     starts = episode_starts.reshape((n_seq, -1)).swapaxes(0, 1)
     if bool((starts[1:] != 0.0).any()):
         # An episode starts inside a sequence: the library's step-by-step loop.
-        return RecurrentActorCriticPolicy._process_sequence(
+        # (sb3-contrib annotates its result as two tensors; it is the output and the states)
+        return RecurrentActorCriticPolicy._process_sequence(  # type: ignore[return-value]
             features, lstm_states, episode_starts, lstm
         )
     if bool((starts[0] != 0.0).any()):

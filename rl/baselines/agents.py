@@ -22,8 +22,12 @@ HPRL copied both rows from the LEAPS paper (Trivedi et al. 2021), whose public c
   papers name none, and SB3's NatureCNN needs 36x36 images.
 - `fast`: this project's setting for a 2-core machine (not from a paper): 64 environments of
   64 steps (32 for the LSTM), 4 epochs of minibatches of 512, entropy 0.01, the rest as
-  `paper`. Fewer, larger gradient steps per environment step: about 8x the paper preset's
-  training speed on a CPU.
+  `paper`. Fewer, larger gradient steps per environment step: about 3x (DRL) and 6x
+  (DRL-abs) the paper preset's environment steps per CPU second
+  (`benchmarks/drl_training.py`).
+
+The agents `make_agent` builds compute what the libraries' do, faster (fused Adam; for the
+LSTM, `rl.recurrent.WholeSequenceLstmPolicy`): the presets' meaning does not depend on it.
 """
 
 from __future__ import annotations

@@ -149,10 +149,9 @@ def test_a_checkpoint_of_the_library_agent_resumes_in_the_fast_one(recurrent):
     observation = "perceptions" if recurrent else "grid"
     trainers = [
         PolicyTrainer(
-            task, settings, recurrent=recurrent, observation=observation, seed=0,
-            reference=reference,
-        )  # fmt: skip
-        for reference in (True, False)
+            task, settings, recurrent=recurrent, observation=observation, seed=0, reference=r
+        )
+        for r in (True, False)
     ]
     trainers[0].train()
     trainers[1].load_state(trainers[0].state())
