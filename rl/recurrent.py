@@ -1,5 +1,5 @@
 """sb3-contrib's recurrent policy with the LSTM run over whole sequences: the same function,
-many times faster to train.
+about 9x faster per training minibatch of the DRL-abs `paper` preset (158 ms -> 18 ms).
 
 sb3-contrib's `RecurrentActorCriticPolicy._process_sequence` resets the LSTM state where an
 episode starts. When a batch holds an episode start anywhere, it steps the LSTM one time step
@@ -10,14 +10,16 @@ Yet its rollout buffer cuts the minibatches into sequences at every episode star
 only at a sequence's first step, and during data collection sequences are one step long.
 Resetting the initial state of the sequences that start an episode and running the LSTM once
 over the whole padded sequence computes the same outputs, states and gradients (the loop's
-reset at a later step multiplies by 1.0, which changes nothing); only the LSTM's batched
-input projection may round differently from the per-step one. Where an episode starts later
-in a sequence (never in sb3-contrib's own buffer), the policy falls back to the library's
-loop.
+reset at a later step multiplies by 1.0, which changes nothing), up to float rounding: on the
+tests' batches the outputs are bitwise equal and the gradients differ in the last bits (one
+LSTM call sums the weights' gradients over the time steps in its own order). Where an
+episode starts later in a sequence (never in sb3-contrib's own buffer), the policy falls back
+to the library's loop.
 
 Use it in place of `"MlpLstmPolicy"`: `RecurrentPPO(WholeSequenceLstmPolicy, env, ...)`. The
-parameters are the library policy's (same names and shapes), so archives and state dicts of
-either load into the other.
+parameters are the library policy's (same names and shapes), so state dicts and checkpoints
+of either load into the other (`tests/rl/test_drl_speed.py`); an archive saved with it names
+this class, so `RecurrentPPO.load` needs `rl` importable.
 """
 
 from __future__ import annotations
