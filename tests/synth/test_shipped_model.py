@@ -80,3 +80,38 @@ def test_karel_search_cem_takes_the_shipped_model_by_name(tmp_path: Path, capsys
     assert main(argv) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["config"]["model"] == "hprl-64" and 0 < result["evaluations"] <= 100
+
+
+LEAPS_DIR = DEFAULT_MODEL_DIR.parent / "leaps-256"
+LEAPS_FLOOR = 0.9  # measured 0.971 (165 of 170) on these programs; 96.3% on its validation split
+
+
+def test_the_shipped_leaps_model_is_leapss_256d_model_without_compression() -> None:
+    leaps = load_model(LEAPS_DIR)
+    assert leaps.config.latent == leaps.config.hidden == leaps.config.executor_hidden == 256
+    assert leaps.config.compressed == 0 and not leaps.config.squash
+    assert leaps.config.latent_std == 1.0 and leaps.vocab.name == "hprl"
+    assert (LEAPS_DIR / MODEL_FILE).stat().st_size < 8_000_000  # a few MB
+    with open(LEAPS_DIR / METRICS_FILE, encoding="utf-8", newline="") as file:
+        rows = list(csv.DictReader(file))
+    best = max(float(row["program_accuracy"]) for row in rows)
+    assert best == pytest.approx(load_checkpoint(LEAPS_DIR)["metrics"]["program_accuracy"])
+
+
+def test_the_shipped_leaps_model_reconstructs_fresh_dataset_programs(tmp_path: Path) -> None:
+    generate_dataset(DatasetConfig(n=200, seed=20261213, chunk_size=200), tmp_path, progress=False)
+    data, semantics = load_split(str(tmp_path), "train")
+    leaps = load_model(LEAPS_DIR)
+    metrics = reconstruction_metrics(leaps, data, semantics, TrainConfig())
+    assert metrics.program_accuracy >= LEAPS_FLOOR
+    assert metrics.execution_accuracy >= metrics.program_accuracy
+
+
+def test_karel_search_cem_searches_the_leaps_space(tmp_path: Path, capsys) -> None:
+    argv = ["search", "--method", "cem", "--task", "StairClimber", "--budget", "100",
+            "--seed", "0", "--model", "leaps-256", "--out", str(tmp_path / "run"),
+            "--no-progress", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["config"]["model"] == "leaps-256" and 0 < result["evaluations"] <= 100
+    assert (tmp_path / "run" / "best.karel").exists()
