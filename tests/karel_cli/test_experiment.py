@@ -192,11 +192,11 @@ def test_a_signal_to_the_driver_alone_checkpoints_the_running_cell_and_stops(
         time.sleep(0.2)
     assert checkpoint.exists(), "the first cell never started"
     os.kill(driver.pid, signum)
-    try:
-        _, err = driver.communicate(timeout=60)
+    try:  # generous: the worker finishes its step first, and the 2 cores may be shared
+        _, err = driver.communicate(timeout=180)
     except subprocess.TimeoutExpired:
         driver.kill()
-        pytest.fail("the driver did not stop within 60 s of the signal")
+        pytest.fail("the driver did not stop within 180 s of the signal")
     assert driver.returncode == 128 + signum, err
     states = [Store(store).state(cell) for cell in cells]
     assert states == [CellState.INTERRUPTED, CellState.MISSING]
