@@ -11,7 +11,10 @@ by `timeout`. The pool therefore
 - moves each worker into its own process group, so the terminal's signal reaches the driver
   only;
 - on an interrupt of the driver, sends each live worker one SIGTERM and marks the pool as
-  stopping, so that a job already queued to a worker is refused instead of started.
+  stopping, so that a job already queued to a worker is refused instead of started;
+- watches the driver from each worker: a worker whose driver is gone without stopping it (killed
+  with SIGKILL, say) sends itself that one SIGTERM, so its job checkpoints and stops instead of
+  running on as an orphan (its own process group shields it from the driver's group).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import multiprocessing
 import os
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
 from contextlib import contextmanager
@@ -37,10 +41,36 @@ class JobRefused(RuntimeError):
     """A queued job that a stopping pool did not start."""
 
 
-def _start_worker(stopping: Any) -> None:
+def _start_worker(stopping: Any, driver: int) -> None:
     global _stopping
     os.setpgrp()
     _stopping = stopping
+    threading.Thread(target=_watch_driver, args=(driver,), name="driver-watch", daemon=True).start()
+
+
+def _alive(pid: int) -> bool:
+    """Whether process `pid` is running (a zombie, killed but not yet reaped, is not)."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except FileNotFoundError:
+        return False
+    except (OSError, IndexError):  # no /proc here: ask the kernel whether the pid exists
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+
+
+def _watch_driver(driver: int, poll_seconds: float = 1.0, grace_seconds: float = 300.0) -> None:
+    while _alive(driver):
+        time.sleep(poll_seconds)
+    os.kill(os.getpid(), signal.SIGTERM)  # the job checkpoints after its current step
+    time.sleep(grace_seconds)
+    os._exit(128 + signal.SIGTERM)  # a job that never reached the end of its step
 
 
 def _call(function: Callable[..., Any], args: tuple[Any, ...]) -> Any:
@@ -58,7 +88,7 @@ class WorkerPool:
         self._stopping = context.Event()
         self._pool = ProcessPoolExecutor(
             max_workers=workers, mp_context=context,
-            initializer=_start_worker, initargs=(self._stopping,),
+            initializer=_start_worker, initargs=(self._stopping, os.getpid()),
         )  # fmt: skip
 
     def submit(self, function: Callable[..., Any], *args: Any) -> Future:
