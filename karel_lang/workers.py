@@ -32,7 +32,7 @@ from typing import Any
 
 from karel_lang.interrupts import Interrupted
 
-__all__ = ["JobRefused", "WorkerPool", "worker_pool"]
+__all__ = ["JobRefused", "WorkerPool", "pid_alive", "worker_pool"]
 
 _stopping: Any = None  # in a worker: the pool's "stopping" event
 
@@ -48,7 +48,7 @@ def _start_worker(stopping: Any, driver: int) -> None:
     threading.Thread(target=_watch_driver, args=(driver,), name="driver-watch", daemon=True).start()
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
     """Whether process `pid` is running (a zombie, killed but not yet reaped, is not)."""
     try:
         with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as stat:
@@ -66,7 +66,7 @@ def _alive(pid: int) -> bool:
 
 
 def _watch_driver(driver: int, poll_seconds: float = 1.0, grace_seconds: float = 300.0) -> None:
-    while _alive(driver):
+    while pid_alive(driver):
         time.sleep(poll_seconds)
     os.kill(os.getpid(), signal.SIGTERM)  # the job checkpoints after its current step
     time.sleep(grace_seconds)

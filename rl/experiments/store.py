@@ -24,7 +24,6 @@ of seeds, and its source.
 from __future__ import annotations
 
 import json
-import os
 import socket
 import sqlite3
 from collections.abc import Iterable, Iterator
@@ -34,6 +33,7 @@ from typing import Any
 
 from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_json, atomic_write_text
+from karel_lang.workers import pid_alive
 from rl.experiments.spec import Cell, Experiment, load_experiment
 
 __all__ = ["CellState", "Store"]
@@ -77,16 +77,6 @@ class CellState:
     RUNNING = "running"
     INTERRUPTED = "interrupted"  # a checkpoint is there: the next run resumes it
     MISSING = "missing"
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _row(record: dict[str, Any]) -> dict[str, Any]:
@@ -156,7 +146,7 @@ class Store:
         if lease.exists():
             try:
                 holder = json.loads(lease.read_text(encoding="utf-8"))
-                if holder.get("host") != socket.gethostname() or _pid_alive(int(holder["pid"])):
+                if holder.get("host") != socket.gethostname() or pid_alive(int(holder["pid"])):
                     return CellState.RUNNING
             except (OSError, json.JSONDecodeError, KeyError, ValueError, TypeError):
                 pass

@@ -8,7 +8,7 @@ import subprocess
 import sys
 import time
 
-from karel_lang.workers import _alive
+from karel_lang.workers import pid_alive
 
 WATCH = """
 import signal, sys, threading, time
@@ -23,14 +23,14 @@ time.sleep(30)  # the watch ends the process after its grace period
 
 
 def test_a_process_is_alive_until_it_ends_and_a_zombie_is_not() -> None:
-    assert _alive(os.getpid())
+    assert pid_alive(os.getpid())
     child = subprocess.Popen([sys.executable, "-c", "pass"])
     deadline = time.monotonic() + 30
-    while _alive(child.pid) and time.monotonic() < deadline:  # exits, left unreaped: a zombie
+    while pid_alive(child.pid) and time.monotonic() < deadline:  # exits, left unreaped: a zombie
         time.sleep(0.05)
-    assert not _alive(child.pid)
+    assert not pid_alive(child.pid)
     child.wait()
-    assert not _alive(child.pid)
+    assert not pid_alive(child.pid)
 
 
 def test_a_worker_whose_driver_is_gone_signals_itself_once_then_exits() -> None:

@@ -73,13 +73,15 @@ def test_a_model_option_takes_a_shipped_models_name_or_a_path(tmp_path: Path, mo
     assert model_directory("models/hprl-64") == Path("models/hprl-64")  # a path, not a name
 
 
-def test_karel_search_cem_takes_the_shipped_model_by_name(tmp_path: Path, capsys) -> None:
+@pytest.mark.parametrize("name", ["hprl-64", "leaps-256"])
+def test_karel_search_cem_takes_a_shipped_model_by_name(name, tmp_path: Path, capsys) -> None:
     argv = ["search", "--method", "cem", "--task", "StairClimber", "--budget", "100",
-            "--seed", "0", "--model", "hprl-64", "--out", str(tmp_path / "run"),
+            "--seed", "0", "--model", name, "--out", str(tmp_path / "run"),
             "--no-progress", "--json"]  # fmt: skip
     assert main(argv) == 0
     result = json.loads(capsys.readouterr().out)
-    assert result["config"]["model"] == "hprl-64" and 0 < result["evaluations"] <= 100
+    assert result["config"]["model"] == name and 0 < result["evaluations"] <= 100
+    assert (tmp_path / "run" / "best.karel").exists()
 
 
 LEAPS_DIR = DEFAULT_MODEL_DIR.parent / "leaps-256"
@@ -105,13 +107,3 @@ def test_the_shipped_leaps_model_reconstructs_fresh_dataset_programs(tmp_path: P
     metrics = reconstruction_metrics(leaps, data, semantics, TrainConfig())
     assert metrics.program_accuracy >= LEAPS_FLOOR
     assert metrics.execution_accuracy >= metrics.program_accuracy
-
-
-def test_karel_search_cem_searches_the_leaps_space(tmp_path: Path, capsys) -> None:
-    argv = ["search", "--method", "cem", "--task", "StairClimber", "--budget", "100",
-            "--seed", "0", "--model", "leaps-256", "--out", str(tmp_path / "run"),
-            "--no-progress", "--json"]  # fmt: skip
-    assert main(argv) == 0
-    result = json.loads(capsys.readouterr().out)
-    assert result["config"]["model"] == "leaps-256" and 0 < result["evaluations"] <= 100
-    assert (tmp_path / "run" / "best.karel").exists()
