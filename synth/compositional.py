@@ -33,6 +33,13 @@ A move that does not apply to the current length gives its probability to mutate
 program and no other move applicable nothing but HC's own draws are made, so `chc` with
 `horizon = 1` is `hc` draw for draw.
 
+When the compositional moves are drawn (`compose`): `always`, or `when-stuck`: a climb mutates
+only (as HC does) until an iteration of k neighbours finds nothing better; where HC would then
+restart, one more iteration from the same sequence draws every move, and only when that one
+fails too does the climb restart. Any improvement goes back to mutating only. A `when-stuck`
+climb from one program is therefore HC's climb draw for draw up to HC's first restart: on a task
+HC solves within one climb, `chc` spends exactly HC's evaluations.
+
 Credit: the program after which the return stopped rising. With R_i the return of the first i
 programs (R_0 = 0), it is the last program of the first run of rises R_0 < R_1 < ... < R_j
 (the first program when R_1 <= 0). The prefix returns are evaluated through the budgeted
@@ -62,6 +69,7 @@ Sequence = tuple[Program, ...]
 
 COMPOSITIONS = ("auto", "sequence", "concatenate")
 _SCHEDULES = ("fixed", "llm-gs")
+_COMPOSE = ("always", "when-stuck")
 _CHOICES = ("uniform", "credit")
 
 
@@ -118,6 +126,12 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
         )
         p_delete: float = option(0.05, "probability of deleting a program", minimum=0, maximum=1)
         p_swap: float = option(0.05, "probability of swapping two programs", minimum=0, maximum=1)
+        compose: str = option(
+            "always",
+            "when append/delete/swap are drawn: always, or when-stuck (only in one more "
+            "iteration where HC would restart; until then the climb is HC's)",
+            choices=_COMPOSE,
+        )
         restart_programs: int = option(1, "programs in a fresh (restart) sequence", minimum=1)
         whole_limits: bool = option(
             False,
@@ -134,6 +148,7 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
             ("schedule", config.schedule, _SCHEDULES),
             ("composition", config.composition, COMPOSITIONS),
             ("program_choice", config.program_choice, _CHOICES),
+            ("compose", config.compose, _COMPOSE),
         ):
             if value not in allowed:
                 raise KarelError(f"chc: {name} must be one of {', '.join(allowed)}, got {value!r}")
@@ -155,6 +170,8 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
         self.composition = composition
         self._neighbourhoods: dict[int, ProgramNeighbourhood] = {}
         self.prefix_returns: list[float] | None = None
+        self.stuck = False
+        """`when-stuck`: this iteration draws every move (the last one found nothing)."""
 
     def _k_for_climb(self) -> int:
         if self.config.schedule == "fixed":
@@ -205,6 +222,7 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
         self.current = parts
         self._neighbourhoods = {}
         self.prefix_returns = None
+        self.stuck = False
 
     def _climb_step(self) -> None:
         if self.config.program_choice == "credit" and self._credit_moved():
@@ -216,6 +234,9 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
                 self._become(candidate)
                 self.current_return = value
                 return
+        if self.config.compose == "when-stuck" and not self.stuck and self._moves(stuck=True):
+            self.stuck = True  # where HC restarts: one more iteration, every move drawn
+            return
         self._next_climb()
 
     def _credit_moved(self) -> bool:
@@ -244,8 +265,12 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
             if candidate is not None and self._fits(candidate):
                 return candidate
 
-    def _moves(self) -> list[tuple[str, float]]:
+    def _moves(self, stuck: bool | None = None) -> list[tuple[str, float]]:
+        """The compositional moves open to the current sequence, with their probabilities
+        (none while a `when-stuck` climb is not stuck)."""
         n, config = len(self.current), self.config
+        if config.compose == "when-stuck" and not (self.stuck if stuck is None else stuck):
+            return []
         moves = []
         if n < config.horizon and config.p_append > 0:
             moves.append(("append", config.p_append))
@@ -300,13 +325,16 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
 
     def state_dict(self) -> dict[str, Any]:
         state = super().state_dict()
-        state["prefix_returns"] = self.prefix_returns if self.current is not None else None
+        climbing = self.current is not None
+        state["prefix_returns"] = self.prefix_returns if climbing else None
+        state["stuck"] = self.stuck if climbing else False
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
         if self.current is not None and state.get("prefix_returns") is not None:
             self.prefix_returns = [float(v) for v in state["prefix_returns"]]
+        self.stuck = self.current is not None and bool(state.get("stuck", False))
 
     def _current_to_json(self) -> Any:
         return self._start_to_json(self.current)

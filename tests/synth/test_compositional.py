@@ -16,7 +16,8 @@ from karel_lang.printer import to_line
 from rl.evaluate import Evaluator, evaluate
 from synth.api import AnyProgram, SearchProblem
 from synth.compositional import CompositionalHillClimbing, assemble, credited
-from synth.evaluator import BudgetedEvaluator
+from synth.evaluator import BudgetedEvaluator, SearchFinished
+from synth.hill_climbing import HillClimbing
 from synth.runner import RunSpec, run_search
 
 PUT, PICK, LEFT = (
@@ -76,11 +77,59 @@ def test_chc_with_one_program_is_hc_draw_for_draw() -> None:
     assert chc.history == hc.history and chc.best_program == hc.best_program
 
 
+def _evaluated(strategy_class, config: dict, budget: int, seed: int) -> list[tuple]:
+    """Every (program, return) a strategy evaluates, in order (no cache: repeats show)."""
+    trace: list[tuple[AnyProgram, float]] = []
+
+    def traced(program: AnyProgram) -> float:
+        trace.append((program, value := _never_solved(program)))
+        return value
+
+    evaluator = BudgetedEvaluator(traced, budget, cache_size=0)
+    strategy = strategy_class(
+        strategy_class.Config(**config), SearchProblem("toy", "hprl"), evaluator,
+        np.random.default_rng(seed),
+    )  # fmt: skip
+    try:
+        strategy.start()
+        while True:
+            strategy.step()
+    except SearchFinished:
+        return trace
+
+
+def _first_climb_length(values: list[float], k: int) -> int:
+    """Evaluations of HC's first climb: its start, then iterations until k misses in a row."""
+    current, misses = values[0], 0
+    for i, value in enumerate(values[1:], start=2):
+        if value > current:
+            current, misses = value, 0
+        else:
+            misses += 1
+            if misses == k:
+                return i
+    raise AssertionError("the first climb never stalled")
+
+
+def test_chc_when_stuck_is_hc_until_hc_restarts_then_composes() -> None:
+    k = 30
+    hc = _evaluated(HillClimbing, {"k": k}, 3000, 4)
+    chc = _evaluated(CompositionalHillClimbing, {"k": k, "compose": "when-stuck"}, 3000, 4)
+    first = _first_climb_length([value for _, value in hc], k)
+    assert first < 2000  # the toy score makes HC restart well inside the budget
+    assert chc[:first] == hc[:first]
+    # where HC restarts, chc goes on from the same sequence, appending programs
+    assert chc[first][0] != hc[first][0]
+    assert not any(isinstance(program, ComposedProgram) for program, _ in chc[:first])
+    assert any(isinstance(program, ComposedProgram) for program, _ in chc[first:])
+
+
 @pytest.mark.parametrize(
     "config",
     [
         {"k": 40},
         {"k": 40, "program_choice": "credit"},
+        {"k": 40, "compose": "when-stuck"},
         {"schedule": "llm-gs", "start_k": 8, "end_k": 64, "restart_programs": 2},
     ],
 )
