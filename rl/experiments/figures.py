@@ -194,12 +194,23 @@ def vae_by_latent(
     )
 
 
+_META_POLICY_METHODS = ("hprl-ppo", "hprl-sac")
+
+
+def reward_of(group: Group) -> str | None:
+    """A meta-policy entry's reward, dense or episodic (an entry that sets none has the meta
+    environment's default, dense); None for the other methods."""
+    if group.key.get("method") not in _META_POLICY_METHODS:
+        return None
+    return str(group.key.get("config", {}).get("reward", "dense"))
+
+
 def dense_vs_episodic(groups: Sequence[Group], path: Path, title: str) -> str | None:
     """Learning curves of the same method with dense and with episodic reward, per task."""
     drawn = [
         g for g in groups
         if g.status in (RAN, PARTIAL) and g.curves
-        and g.key.get("config", {}).get("reward") in ("dense", "episodic")
+        and reward_of(g) in ("dense", "episodic")
     ]  # fmt: skip
     if not drawn:
         return None
@@ -209,8 +220,7 @@ def dense_vs_episodic(groups: Sequence[Group], path: Path, title: str) -> str | 
         for group in (g for g in drawn if g.key["task"] == task):
             xs = _grid([group])
             mean, low, high = _curve_mean(group, xs)
-            reward = group.key["config"]["reward"]
-            axes.plot(xs, mean, label=f"{reward} (n={group.n})")
+            axes.plot(xs, mean, label=f"{group.label} (n={group.n})")
             axes.fill_between(xs, low, high, alpha=0.15, linewidth=0)
         axes.set_xscale("log")
         axes.set_title(task)

@@ -206,8 +206,8 @@ def _search_section(
             _search_detail(doc, experiment, entry, suite, label, budget, chosen, sources, out)
     # Dense against episodic reward: one figure over the entries that differ in their reward
     # (each is its own method entry, so a per-entry figure would show one curve).
-    rewarded = [g for g in entries if g.key.get("config", {}).get("reward")]
-    if len({g.key["config"]["reward"] for g in rewarded}) > 1:
+    rewarded = [g for g in entries if figures.reward_of(g)]
+    if len({figures.reward_of(g) for g in rewarded}) > 1:
         doc.heading(3, "Dense against episodic reward")
         title = experiment.title or "Dense against episodic reward"
         caption = _figure(

@@ -385,7 +385,6 @@ tasks = ["Maze"]
 label = "dense"
 method = "hprl-ppo"
 budget = 1024
-config = { reward = "dense" }
 
 [[methods]]
 label = "episodic"
@@ -396,6 +395,7 @@ config = { reward = "episodic" }
 
 
 def test_the_dense_against_episodic_figure_draws_both_rewards(tmp_path, monkeypatch):
+    """An entry that sets no reward has the default one, dense."""
     from rl.experiments import figures
 
     experiment = parse_experiment(REWARDS_TINY)
@@ -406,7 +406,7 @@ def test_the_dense_against_episodic_figure_draws_both_rewards(tmp_path, monkeypa
     plot = figures.dense_vs_episodic
 
     def spy(groups, path, title):
-        drawn.append(sorted(g.key["config"]["reward"] for g in groups))
+        drawn.append(sorted(figures.reward_of(g) for g in groups))
         return plot(groups, path, title)
 
     monkeypatch.setattr(figures, "dense_vs_episodic", spy)
