@@ -56,6 +56,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     store.save_experiment(experiment)
     store.reindex()
     cells = _chosen_cells(experiment, args)
+    if args.seeds_first:  # a stable sort: the file's order within each seed
+        cells.sort(key=lambda cell: int(cell.params.get("seed", 0)))
     options = RunOptions(
         backend=args.backend,
         workers=args.workers,
@@ -169,6 +171,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=positive_int,
         help="local: processes; ray without --address: CPUs (default: all)",
     )
+    run.add_argument(
+        "--seeds-first", action="store_true",
+        help="run the cells seed by seed (every entry and task with the lowest seed first, "
+        "then the next seed), so that each table cell gets a first result early; default: "
+        "the file's order (method, suite, task, budget, seed)",
+    )  # fmt: skip
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_filters(run)
     run.set_defaults(handler=_cmd_run)

@@ -111,6 +111,34 @@ def test_only_and_task_run_part_of_the_grid(grid, tmp_path, capsys) -> None:
     assert "not in tiny (it has: HC, random)" in capsys.readouterr().err
 
 
+def test_seeds_first_runs_every_entry_and_task_of_a_seed_before_the_next_seed(
+    grid, tmp_path, monkeypatch
+) -> None:
+    import rl.experiments
+
+    orders: list[list[tuple]] = []
+    real = rl.experiments.run_cells
+
+    def spy(store, cells, options):
+        orders.append([(c.label, c.params["task"], c.params["seed"]) for c in cells])
+        return real(store, cells, options)
+
+    monkeypatch.setattr(rl.experiments, "run_cells", spy)
+    args = ["experiment", "run", str(grid), "--no-progress", "--workers", "1"]
+    assert main([*args, "--store", str(tmp_path / "a")]) == 0
+    assert main([*args, "--store", str(tmp_path / "b"), "--seeds-first"]) == 0
+    file_order, seeds_first = orders
+    assert file_order == [
+        ("HC", "StairClimber", 0), ("HC", "StairClimber", 1), ("HC", "Maze", 0),
+        ("HC", "Maze", 1), ("random", "StairClimber", 0), ("random", "Maze", 0),
+    ]  # fmt: skip
+    assert seeds_first == [
+        ("HC", "StairClimber", 0), ("HC", "Maze", 0), ("random", "StairClimber", 0),
+        ("random", "Maze", 0), ("HC", "StairClimber", 1), ("HC", "Maze", 1),
+    ]  # fmt: skip
+    assert _results(tmp_path / "a") == _results(tmp_path / "b")
+
+
 def test_bad_usage_is_refused(grid, tmp_path, capsys) -> None:
     store = str(tmp_path / "store")
     assert main(["experiment", "run", str(grid), "--store", store, "--address", "x:1"]) == 2
