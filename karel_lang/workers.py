@@ -14,7 +14,14 @@ by `timeout`. The pool therefore
   stopping, so that a job already queued to a worker is refused instead of started;
 - watches the driver from each worker: a worker whose driver is gone without stopping it (killed
   with SIGKILL, say) sends itself that one SIGTERM, so its job checkpoints and stops instead of
-  running on as an orphan (its own process group shields it from the driver's group).
+  running on as an orphan (its own process group shields it from the driver's group);
+- never lets that signal kill a worker outright. A job's search loop handles it itself
+  (`karel_lang.interrupts`); before the loop (a job setting up) the signal raises `Interrupted`;
+  between jobs it is ignored: an idle worker waits for its next job holding the job queue's
+  lock, and dying there would leave the lock taken and every other worker, and the driver's
+  shutdown, waiting on it for ever (seen: `kill -INT` of `karel experiment run` hung with one
+  worker blocked on that lock). The stopping pool refuses the next job, and the shutdown's
+  sentinel ends the worker.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ from karel_lang.interrupts import Interrupted
 __all__ = ["JobRefused", "WorkerPool", "pid_alive", "worker_pool"]
 
 _stopping: Any = None  # in a worker: the pool's "stopping" event
+_in_job = False  # in a worker: whether a job is running
 
 
 class JobRefused(RuntimeError):
@@ -45,6 +53,8 @@ def _start_worker(stopping: Any, driver: int) -> None:
     global _stopping
     os.setpgrp()
     _stopping = stopping
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _on_stop_signal)
     threading.Thread(target=_watch_driver, args=(driver,), name="driver-watch", daemon=True).start()
 
 
@@ -65,18 +75,31 @@ def pid_alive(pid: int) -> bool:
         return True
 
 
+def _on_stop_signal(signum: int, frame: FrameType | None) -> None:
+    """A worker's SIGINT/SIGTERM outside a job's search loop (see the module docstring)."""
+    if _in_job:
+        raise Interrupted(signum)  # a job setting up: nothing to save yet
+
+
 def _watch_driver(driver: int, poll_seconds: float = 1.0, grace_seconds: float = 300.0) -> None:
     while pid_alive(driver):
         time.sleep(poll_seconds)
+    if not _in_job:
+        os._exit(128 + signal.SIGTERM)  # idle, and no driver will send it another job
     os.kill(os.getpid(), signal.SIGTERM)  # the job checkpoints after its current step
     time.sleep(grace_seconds)
     os._exit(128 + signal.SIGTERM)  # a job that never reached the end of its step
 
 
 def _call(function: Callable[..., Any], args: tuple[Any, ...]) -> Any:
+    global _in_job
     if _stopping is not None and _stopping.is_set():
         raise JobRefused("not started: the run was interrupted")
-    return function(*args)
+    _in_job = True
+    try:
+        return function(*args)
+    finally:
+        _in_job = False
 
 
 class WorkerPool:
