@@ -87,8 +87,8 @@ class BudgetedEvaluator:
         self.state = EvaluatorState()
         self.cache_hits = 0
         self.last_value: float | None = None
-        """The return of the last program scored, also when that call raised SearchFinished
-        (for a strategy that records what its last program scored)."""
+        """The return of the last program scored (or policy recorded), also when that call
+        raised SearchFinished (for a strategy that records what its last program scored)."""
 
     @property
     def evaluations(self) -> int:
@@ -114,8 +114,8 @@ class BudgetedEvaluator:
 
     def __call__(self, program: AnyProgram, *, cost: int = 1) -> float:
         """The return of `program`; counts `cost` evaluations (default one; an RL strategy,
-        whose budget is macro steps, scores its policy's program at cost 0). Raises
-        SearchFinished when done."""
+        whose budget is macro steps, scores its policy's program at the cost of the macro
+        steps that trained it since its last score). Raises SearchFinished when done."""
         if self.finished:
             raise SearchFinished
         value = self._cache.get(program)
@@ -173,6 +173,7 @@ class BudgetedEvaluator:
         if self.finished:
             raise SearchFinished
         value = self._settled(float(value))
+        self.last_value = value
         state = self.state
         state.evaluations += int(cost)
         if value > state.best_return:

@@ -53,6 +53,7 @@ from rl.sb3_state import (
     training_state,
 )
 from synth.api import Strategy
+from synth.evaluator import SearchFinished
 from synth.vae.shipped import MODEL_HELP
 
 __all__ = ["HprlPPO", "HprlSAC"]
@@ -109,12 +110,21 @@ class _HprlStrategy(Strategy):
         before = self.model.num_timesteps
         self.model.learn(self._chunk(), reset_num_timesteps=False, progress_bar=False)
         done = self.model.num_timesteps - before
-        if self.open_loop:
-            value = self.evaluate(self.policy_program(), cost=0)
-        else:
-            self.policy_programs = self.policy_rollouts()
-            returns = np.array([entry["return"] for entry in self.policy_programs])
-            value = self.evaluate.record(mean_left_to_right(returns), cost=0)
+        # The policy is scored as the chunk's macro steps are spent, so the budget used when
+        # it solves counts the chunk that trained it; the curve gets its point also when this
+        # score ends the search (solved, or the budget spent), then SearchFinished goes on.
+        finished = False
+        try:
+            if self.open_loop:
+                self.evaluate(self.policy_program(), cost=done)
+            else:
+                self.policy_programs = self.policy_rollouts()
+                returns = np.array([entry["return"] for entry in self.policy_programs])
+                self.evaluate.record(mean_left_to_right(returns), cost=done)
+        except SearchFinished:
+            finished = True
+        value = self.evaluate.last_value
+        assert value is not None
         training = self.training_return()
         self.curve.append((self.model.num_timesteps, training, value))
         if self.config.tensorboard:
@@ -123,7 +133,8 @@ class _HprlStrategy(Strategy):
             if training is not None:
                 logger.record("hprl/training_return", training)
             logger.dump(self.model.num_timesteps)
-        self.evaluate.spend(done)
+        if finished:
+            raise SearchFinished
 
     def training_return(self) -> float | None:
         """Mean return of the last 10 training episodes (HPRL's logged metric)."""

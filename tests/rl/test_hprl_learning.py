@@ -9,6 +9,8 @@ latent and keep it there; with HPRL's own presets this takes far more than this 
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from rl.evaluate import Evaluator, evaluate
@@ -19,11 +21,16 @@ pytestmark = pytest.mark.slow  # tens of seconds: decoding, running and learning
 BUDGET = 12_000
 
 
-def test_ppo_default_preset_solves_stair_climber():
+def test_ppo_default_preset_solves_stair_climber(tmp_path):
     score = Evaluator("StairClimber", "hprl")
     spec = RunSpec("hprl-ppo", score.search_problem(), budget=BUDGET, seed=3, config={})
-    result = run_search(spec, score, progress=False)
+    result = run_search(spec, score, out_dir=tmp_path, progress=False)
     assert result.best_return == 1.0, result.history
     assert result.evaluations <= BUDGET  # stopped once solved
+    # The budget used counts the chunk that trained the solving policy, and the learning
+    # curve ends on the solving point.
+    last = json.loads((tmp_path / "result.json").read_text())["report"]["curve"][-1]
+    assert last["evaluation_return"] == 1.0
+    assert last["macro_steps"] == result.evaluations == result.evaluations_to_solve()
     assert result.best_program is not None
     assert evaluate(result.best_program, "StairClimber", "hprl").mean_return == 1.0
