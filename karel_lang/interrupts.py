@@ -27,6 +27,11 @@ class Interrupted(KeyboardInterrupt):
         super().__init__(signal.Signals(signum).name)
         self.signum = signum
 
+    def __reduce__(self) -> tuple[type[Interrupted], tuple[int]]:
+        # A worker's job sends it to the driver pickled; by default the pickle would call
+        # Interrupted("SIGTERM"), which fails, and the driver's pool would then break.
+        return (Interrupted, (self.signum,))
+
     @property
     def exit_status(self) -> int:
         return 128 + self.signum

@@ -4,6 +4,7 @@ pool ends every worker cleanly, an idle one included."""
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import subprocess
 import sys
@@ -11,6 +12,7 @@ import time
 
 import pytest
 
+from karel_lang.interrupts import Interrupted
 from karel_lang.workers import pid_alive
 
 WATCH = """
@@ -25,6 +27,15 @@ time.sleep(1.0)
 print(got, flush=True)
 time.sleep(30)  # the watch ends the process after its grace period
 """
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_job_reaches_the_driver_intact(signum) -> None:
+    """A job's Interrupted crosses the process boundary pickled; an exception that fails to
+    unpickle breaks the driver's pool (which then kills its workers mid-lock)."""
+    copy = pickle.loads(pickle.dumps(Interrupted(signum)))
+    assert isinstance(copy, Interrupted) and copy.signum == signum
+    assert copy.exit_status == 128 + signum
 
 
 def test_a_process_is_alive_until_it_ends_and_a_zombie_is_not() -> None:
@@ -62,7 +73,7 @@ def test_an_idle_worker_whose_driver_is_gone_exits_at_once() -> None:
 STOP_SCENARIO = """
 import sys, time
 from pathlib import Path
-from karel_lang.interrupts import deferred_interrupts
+from karel_lang.interrupts import Interrupted, deferred_interrupts
 from karel_lang.workers import worker_pool
 
 
@@ -75,8 +86,7 @@ def until_interrupted(started):
         Path(started).touch()
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
-            if request.requested:
-                return "stopped"
+            request.raise_if_requested()  # as a cell's search loop does once checkpointed
             time.sleep(0.02)
     return "ran out"
 
@@ -94,7 +104,10 @@ if __name__ == "__main__":
         processes = list(pool._pool._processes.values())
         time.sleep(0.5)  # the other worker is back waiting for a job
         pool.stop()
-        print(long.result(timeout=60), len(processes), flush=True)
+        try:
+            long.result(timeout=60)
+        except Interrupted as stopped:  # the job's own exception, not a broken pool
+            print("stopped", stopped.signum, len(processes), flush=True)
     print([process.exitcode for process in processes], flush=True)
 """
 
@@ -113,4 +126,4 @@ def test_stopping_the_pool_ends_a_busy_and_an_idle_worker_cleanly(tmp_path) -> N
     except subprocess.TimeoutExpired:
         pytest.fail("stopping the pool hung: a worker died holding the job queue's lock")
     assert run.returncode == 0, run.stderr
-    assert run.stdout.splitlines() == ["stopped 2", "[0, 0]"], run.stderr
+    assert run.stdout.splitlines() == [f"stopped {int(signal.SIGTERM)} 2", "[0, 0]"], run.stderr
