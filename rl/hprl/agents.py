@@ -35,6 +35,11 @@ Presets, each with its source:
   published returns of the other tasks. SAC, not tuned at all: `hprl-code` with 10^3 seed
   steps (a tenth of the authors', for short runs); its actor every 10 and target every 20
   gradient steps are the authors' values, kept until a measurement says otherwise.
+- `default-entropy` (PPO only): `default` with an entropy bonus of 0.05 (the authors'
+  coefficient). At 204,800 macro steps on five paired seeds it left fewer policies stuck on one
+  composed program than `default` (mean best evaluation return 0.82 against 0.47; README,
+  `benchmarks/results/hprl_presets_*_entropy.json`); measured at 2.5M as its own experiment
+  entry before it can replace `default`.
 
 SAC is `rl.hprl.delayed_sac.DelayedActorSAC`: SB3's SAC with the authors' delayed actor (and
 temperature) update, and with its target interval counted over the whole run (SB3's own
@@ -146,6 +151,9 @@ PPO_PRESETS: dict[str, PPOSettings] = {
         log_std_init=-0.8,
     ),
 }
+PPO_PRESETS["default-entropy"] = replace(
+    PPO_PRESETS["default"], ent_coef=0.05, ent_coef_one_stroke=0.05
+)
 SAC_PRESETS: dict[str, SACSettings] = {
     "hprl-code": SACSettings(learning_rate=1e-4),
     "hprl-paper": SACSettings(

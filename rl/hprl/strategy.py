@@ -258,7 +258,10 @@ class _HprlStrategy(Strategy):
 
 @dataclass(frozen=True)
 class _Common:
-    preset: str = option("default", "hyper-parameters: default, hprl-code or hprl-paper")
+    preset: str = option(
+        "default",
+        "hyper-parameters: default, hprl-code, hprl-paper or (PPO only) default-entropy",
+    )
     horizon: int = option(5, "sub-programs per episode (HPRL: 5)")
     reward: str = option("dense", "dense or episodic (the paper's ablation)")
     observation: str = option("open-loop", "open-loop (HPRL's code) or state (the paper's text)")
