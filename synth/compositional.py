@@ -234,7 +234,7 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
                 self._become(candidate)
                 self.current_return = value
                 return
-        if self.config.compose == "when-stuck" and not self.stuck and self._moves(stuck=True):
+        if self.config.compose == "when-stuck" and not self.stuck and self._moves():
             self.stuck = True  # where HC restarts: one more iteration, every move drawn
             return
         self._next_climb()
@@ -265,12 +265,9 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
             if candidate is not None and self._fits(candidate):
                 return candidate
 
-    def _moves(self, stuck: bool | None = None) -> list[tuple[str, float]]:
-        """The compositional moves open to the current sequence, with their probabilities
-        (none while a `when-stuck` climb is not stuck)."""
+    def _moves(self) -> list[tuple[str, float]]:
+        """The compositional moves open to the current sequence, with their probabilities."""
         n, config = len(self.current), self.config
-        if config.compose == "when-stuck" and not (self.stuck if stuck is None else stuck):
-            return []
         moves = []
         if n < config.horizon and config.p_append > 0:
             moves.append(("append", config.p_append))
@@ -282,7 +279,8 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
 
     def _try_move(self) -> Sequence | None:
         parts, sampler = self.current, self.sampler
-        moves = self._moves()
+        # a `when-stuck` climb draws compositional moves only in the iteration after a failed one
+        moves = self._moves() if self.config.compose == "always" or self.stuck else []
         move = "mutate"
         if moves:  # no draw when mutation is the only move (chc with one program = hc)
             u = sampler.uniform()
