@@ -43,8 +43,10 @@ by default, a fresh `--programs`-program dataset generated into a temporary dire
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
+import os
 import platform
 import statistics
 import subprocess
@@ -65,6 +67,7 @@ from synth.vae.data import DemoSet, demo_set_from_dataset, load_splits, one_hot_
 from synth.vae.decode import decode_latents
 from synth.vae.memory import retain_freed_memory
 from synth.vae.model import ProgramVAE
+from synth.vae.parallel import GradientShards, gradient_shards
 from synth.vae.train import batch_losses, step_gradients
 
 
@@ -79,6 +82,7 @@ class Variant:
     model: ProgramVAE
     optimizer: torch.optim.Optimizer
     generator: torch.Generator
+    shards: GradientShards | None = None
     step: int = 0
     cpu: list[float] = field(default_factory=list)
     wall: list[float] = field(default_factory=list)
@@ -105,6 +109,23 @@ def _run_step(
     rows = order[start : start + size]
     torch.set_num_threads(variant.threads)
     cpu, wall = time.process_time(), time.perf_counter()
+    if variant.shards is not None:
+        helpers = _helper_cpu_seconds(variant.shards)
+        part = variant.shards.rows(rows)
+        mine = data.batch(part, demos=config.uses_executor) if part.size else None
+        built = time.perf_counter()
+        variant.optimizer.zero_grad(set_to_none=True)
+        # No rows ahead: every rank builds its slice inside the timed step, as the rows above.
+        variant.shards.step(variant.model, rows, None, mine, variant.generator)
+        variant.optimizer.step()
+        if timed:
+            variant.cpu.append(
+                time.process_time() - cpu + _helper_cpu_seconds(variant.shards) - helpers
+            )
+            variant.wall.append(time.perf_counter() - wall)
+            variant.build.append(built - wall)
+        variant.step += 1
+        return
     batch = data.batch(rows, demos=config.uses_executor)
     if variant.label.startswith("before") and batch.demos is not None:
         # Before, every step's state had its own row (the CNN saw repeated states again).
@@ -127,6 +148,16 @@ def _run_step(
     variant.step += 1
 
 
+def _helper_cpu_seconds(shards: GradientShards) -> float:
+    """User + system CPU seconds of the helper processes so far (Linux: /proc/PID/stat)."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for pid in shards.helper_pids:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / ticks  # utime, stime
+    return total
+
+
 def _summary(variant: Variant, batch_size: int) -> dict[str, Any]:
     wall = statistics.median(variant.wall)
     return {
@@ -143,7 +174,7 @@ def _summary(variant: Variant, batch_size: int) -> dict[str, Any]:
 
 def training_rows(
     data: DemoSet, model_config: ModelConfig, config: TrainConfig, *, warmup: int, repeats: int,
-    threads: list[int], seed: int,
+    threads: list[int], seed: int, directory: str, processes: list[int],
 ) -> list[dict[str, Any]]:  # fmt: skip
     """The training rows (see the module docstring), in table order."""
     order = np.random.default_rng(seed).permutation(len(data))
@@ -159,9 +190,18 @@ def training_rows(
     ]  # fmt: skip
     after.append(_variant("fast pass, split step (two threads of 1)", False, 1, model_config,
                           seed, split=True))  # fmt: skip
-    for step in range(warmup + repeats):
-        for variant in after:
-            _run_step(variant, data, order, config, timed=step >= warmup)
+    with contextlib.ExitStack() as stack:
+        for count in processes:
+            variant = _variant(f"fast pass, {count} data-parallel processes of 1 thread", False,
+                               1, model_config, seed)  # fmt: skip
+            parallel = dataclasses.replace(config, processes=count)
+            variant.shards = stack.enter_context(
+                gradient_shards(data, directory, model_config, parallel)
+            )
+            after.append(variant)
+        for step in range(warmup + repeats):
+            for variant in after:
+                _run_step(variant, data, order, config, timed=step >= warmup)
     rows = [_summary(v, config.batch_size) for v in (before, *after)]
     base = rows[0]["cpu_seconds_per_step"]
     base_wall = rows[0]["wall_seconds_per_step"]
@@ -260,6 +300,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--threads", type=int, nargs="+", default=[1, 2], help="torch threads of the fast rows"
     )
+    parser.add_argument(
+        "--processes", type=int, nargs="*", default=[2],
+        help="data-parallel rows: training processes of one thread each (none: no such row)",
+    )  # fmt: skip
     parser.add_argument("--latent", type=int, default=64, help="latent size")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--hprl-repo", metavar="PATH", help="also time HPRL's training step")
@@ -288,13 +332,15 @@ def main(argv: list[str] | None = None) -> int:
             first = np.random.default_rng(args.seed).permutation(len(data))[: args.batch]
             hprl_batch(data, first, batch_file)
             reference = hprl_step(args.hprl_repo, batch_file, args.hprl_repeats, args.seed)
+        model_config = ModelConfig(latent=args.latent)
+        config = TrainConfig(batch_size=args.batch)
+        # Inside the `with`: the data-parallel helpers read the train split from the directory.
+        rows = training_rows(
+            data, model_config, config, warmup=args.warmup, repeats=args.repeats,
+            threads=args.threads, seed=args.seed, directory=directory,
+            processes=[n for n in args.processes if n > 1],
+        )  # fmt: skip
 
-    model_config = ModelConfig(latent=args.latent)
-    config = TrainConfig(batch_size=args.batch)
-    rows = training_rows(
-        data, model_config, config, warmup=args.warmup, repeats=args.repeats,
-        threads=args.threads, seed=args.seed,
-    )  # fmt: skip
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
     model = ProgramVAE(model_config)

@@ -147,7 +147,7 @@ def _resumed_settings(args: argparse.Namespace) -> tuple[ModelConfig, TrainConfi
 
     Flags given on the command line must agree with them, except the ones a resumed run may
     change (--epochs, --threads, --device, --eval-batch, --checkpoint-minutes,
-    --split-step).
+    --split-step, --processes).
     """
     from synth.vae.checkpoint import LAST_FILE, load_checkpoint, stored_model_config
     from synth.vae.train import RESUME_FREE_SETTINGS
@@ -248,7 +248,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--resume", action="store_true",
         help="continue the run in MODEL_DIR with the settings and data stored in its last.pt "
         "(only --epochs, --threads, --device, --eval-batch, --checkpoint-minutes, --split-step "
-        "may change)",
+        "and --processes may change)",
     )  # fmt: skip
     parser.add_argument(
         "--preset", choices=tuple(PRESETS),

@@ -123,6 +123,13 @@ class TrainConfig:
         "run the executor's part of each step on a second thread beside the decoder's (the "
         "same gradients; 3% faster in wall time on the idle 2-core machine, slower under load)",
     )
+    processes: int = option(
+        1,
+        "data-parallel training processes on CPU: each computes the gradients of its slice of "
+        "every batch (the same training as one process, up to float rounding); 2 uses both "
+        "cores of a 2-core machine",
+        minimum=1,
+    )
     device: str = option("cpu", "torch device to train on, e.g. cpu or cuda")
     train_programs: int | None = option(
         None, "train on the first N training programs only", minimum=1
@@ -150,6 +157,14 @@ class TrainConfig:
                 raise KarelValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if self.threads < 0:
             raise KarelValueError(f"threads must be >= 0, got {self.threads}")
+        processes = self.processes
+        if not isinstance(processes, int) or isinstance(processes, bool) or processes < 1:
+            raise KarelValueError(f"processes must be a positive integer, got {self.processes!r}")
+        if self.processes > 1 and self.split_step:
+            raise KarelValueError(
+                "split_step and processes > 1 are two ways of using a second core; choose one "
+                "(processes is the faster)"
+            )
         if not isinstance(self.device, str) or not self.device:
             raise KarelValueError(f"device must be a torch device name, got {self.device!r}")
 

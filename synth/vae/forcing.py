@@ -346,13 +346,16 @@ def teacher_forced(
     demos: dict[str, Tensor] | None = None,
     action_targets: Tensor | None = None,
     generator: torch.Generator | None = None,
+    *,
+    noise: Tensor | None = None,
 ) -> TeacherForced:
     """`ProgramVAE.forward` (same arguments, plus the batch's targets) computed over the real
-    positions only; eps is drawn exactly as there, so the same generator gives the same z."""
+    positions only; eps is drawn exactly as there, so the same generator gives the same z
+    (`noise`, when given, is eps itself: `ProgramVAE.sample_latent`)."""
     device = tokens.device
     pack = packing(lengths, device)
     mu, log_sigma = encode(model.encoder, tokens, pack)
-    z = model.sample_latent(mu, log_sigma, generator)
+    z = model.sample_latent(mu, log_sigma, generator, noise=noise)
     logits = decoder_logits(model.decoder, z, tokens, pack)
     logits = masked_logits(logits, token_masks[pack.rows, pack.steps])
     targets = token_targets[pack.rows, pack.steps]

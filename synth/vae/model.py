@@ -267,11 +267,20 @@ class ProgramVAE(nn.Module):
         return self.config.vocabulary
 
     def sample_latent(
-        self, mu: Tensor, log_sigma: Tensor, generator: torch.Generator | None = None
+        self,
+        mu: Tensor,
+        log_sigma: Tensor,
+        generator: torch.Generator | None = None,
+        *,
+        noise: Tensor | None = None,
     ) -> Tensor:
         """z = tanh(mu + sigma * eps), eps ~ N(0, latent_std²) (without tanh when the model
-        does not squash, as LEAPS)."""
-        eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype, device=mu.device)
+        does not squash, as LEAPS); eps is `noise` when given (a standard normal draw of mu's
+        shape), else drawn from `generator`."""
+        if noise is None:
+            eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype, device=mu.device)
+        else:
+            eps = noise.to(dtype=mu.dtype, device=mu.device)
         z = mu + torch.exp(log_sigma) * (self.config.latent_std * eps)
         return torch.tanh(z) if self.config.squash else z
 

@@ -23,6 +23,10 @@ with the best validation program accuracy (then execution accuracy, then lower l
 rewritten atomically after every epoch and every `checkpoint_minutes`, so `--resume` continues
 an interrupted run: each epoch's order is drawn from (seed, epoch), so a resumed run visits the
 same batches in the same order as an uninterrupted one.
+
+With `processes` > 1 every batch's gradients are computed by that many processes, each on its
+slice of the batch (`synth.vae.parallel`): the same training, up to float rounding, on more
+cores.
 """
 
 from __future__ import annotations
@@ -67,6 +71,7 @@ from synth.vae.decode import decode_latents
 from synth.vae.forcing import decoder_logits, encode, executor_logits, packing, teacher_forced
 from synth.vae.memory import retain_freed_memory
 from synth.vae.model import ProgramVAE, kl_divergence, masked_logits
+from synth.vae.parallel import GradientShards, gradient_shards
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -359,6 +364,7 @@ def _tensorboard(directory: Path) -> Any:
 # Training settings a resumed run may change: how long it trains, and where and how fast.
 RESUME_FREE_SETTINGS = (
     "epochs", "threads", "eval_batch", "checkpoint_minutes", "device", "split_step",
+    "processes",
 )  # fmt: skip
 
 
@@ -471,97 +477,110 @@ def train_vae(
     interrupted = False
     started = time.perf_counter()
     last_save = started
-    while epoch < config.epochs:
-        order = np.random.default_rng([config.seed, epoch]).permutation(len(train))
-        epoch_start = time.perf_counter()
-        sums = np.array(partial[:6])
-        seen = int(partial[6])
-        before = partial[7]
-        bar = tqdm(
-            total=steps_per_epoch, initial=step, disable=not progress, unit="batch",
-            desc=f"epoch {epoch + 1}/{config.epochs}", dynamic_ncols=True,
-        )  # fmt: skip
-        model.train()
 
-        def rows_of(at: int, order: np.ndarray = order) -> np.ndarray:
-            return order[at * config.batch_size : (at + 1) * config.batch_size]
+    def build(rows: np.ndarray) -> Batch | None:
+        # With helper processes this process builds only its own slice of the batch.
+        part = rows if shards is None else shards.rows(rows)
+        return train.batch(part, demos=config.uses_executor) if part.size else None
 
-        # The next batch is built on the loader thread while this step runs.
-        pending = _thread("vae-batches").submit(
-            train.batch, rows_of(step), demos=config.uses_executor
-        )
-        while step < steps_per_epoch:
-            rows = rows_of(step)
-            batch = pending.result().to(device)
-            if step + 1 < steps_per_epoch:
-                pending = _thread("vae-batches").submit(
-                    train.batch, rows_of(step + 1), demos=config.uses_executor
-                )
-            optimizer.zero_grad(set_to_none=True)
-            losses = step_gradients(model, batch, config, generator, split=config.split_step)
-            optimizer.step()
-            step += 1
-            total_steps += 1
-            seen += rows.size
-            sums += rows.size * np.array([float(v.detach()) for v in _loss_values(losses)])
-            bar.update(1)
-            bar.set_postfix(loss=f"{losses.total.item():.3f}", refresh=False)
-            now = time.perf_counter()
-            interrupted = stop_after_steps is not None and total_steps >= stop_after_steps
-            if interrupted or (
-                now - last_save >= 60.0 * config.checkpoint_minutes and step < steps_per_epoch
-            ):
-                partial = [*sums.tolist(), float(seen), before + now - epoch_start]
-                save_last(epoch, step, elapsed + now - started)
-                last_save = now
+    shards: GradientShards | None
+    with gradient_shards(train, splits.directory, model_config, config) as shards:
+        while epoch < config.epochs:
+            order = np.random.default_rng([config.seed, epoch]).permutation(len(train))
+            epoch_start = time.perf_counter()
+            sums = np.array(partial[:6])
+            seen = int(partial[6])
+            before = partial[7]
+            bar = tqdm(
+                total=steps_per_epoch, initial=step, disable=not progress, unit="batch",
+                desc=f"epoch {epoch + 1}/{config.epochs}", dynamic_ncols=True,
+            )  # fmt: skip
+            model.train()
+
+            def rows_of(at: int, order: np.ndarray = order) -> np.ndarray:
+                return order[at * config.batch_size : (at + 1) * config.batch_size]
+
+            # The next batch is built on the loader thread while this step runs.
+            pending = _thread("vae-batches").submit(build, rows_of(step))
+            while step < steps_per_epoch:
+                rows = rows_of(step)
+                built = pending.result()
+                following = rows_of(step + 1) if step + 1 < steps_per_epoch else None
+                if following is not None:
+                    pending = _thread("vae-batches").submit(build, following)
+                optimizer.zero_grad(set_to_none=True)
+                if shards is None:
+                    assert built is not None
+                    batch = built.to(device)
+                    losses = step_gradients(
+                        model, batch, config, generator, split=config.split_step
+                    )
+                else:
+                    losses = shards.step(model, rows, following, built, generator)
+                optimizer.step()
+                step += 1
+                total_steps += 1
+                seen += rows.size
+                sums += rows.size * np.array([float(v.detach()) for v in _loss_values(losses)])
+                bar.update(1)
+                bar.set_postfix(loss=f"{losses.total.item():.3f}", refresh=False)
+                now = time.perf_counter()
+                interrupted = stop_after_steps is not None and total_steps >= stop_after_steps
+                if interrupted or (
+                    now - last_save >= 60.0 * config.checkpoint_minutes and step < steps_per_epoch
+                ):
+                    partial = [*sums.tolist(), float(seen), before + now - epoch_start]
+                    save_last(epoch, step, elapsed + now - started)
+                    last_save = now
+                if interrupted:
+                    break
+            bar.close()
             if interrupted:
                 break
-        bar.close()
-        if interrupted:
-            break
-        train_seconds = before + time.perf_counter() - epoch_start
-        metrics = reconstruction_metrics(
-            model, validation, splits.semantics, config, seed=config.seed
-        )
-        lr = optimizer.param_groups[0]["lr"]
-        scheduler.step()
-        means = sums / max(seen, 1)
-        v = metrics.losses
-        row = {
-            "epoch": epoch + 1, "lr": lr,
-            "train_loss": means[0], "train_reconstruction": means[1], "train_kl": means[2],
-            "train_executor": means[3], "train_token_accuracy": means[4],
-            "train_action_accuracy": means[5],
-            "val_loss": v.total, "val_reconstruction": v.reconstruction, "val_kl": v.kl,
-            "val_executor": v.executor, "val_token_accuracy": v.token_accuracy,
-            "val_action_accuracy": v.action_accuracy,
-            "program_accuracy": metrics.program_accuracy,
-            "execution_accuracy": metrics.execution_accuracy,
-            "epoch_seconds": train_seconds,
-            "programs_per_second": seen / train_seconds if train_seconds > 0 else 0.0,
-        }  # fmt: skip
-        row = {key: float(value) for key, value in row.items()} | {"epoch": epoch + 1}
-        history.append(row)
-        if best_epoch is None or _selection_key(row) > _selection_key(history[best_epoch - 1]):
-            best_epoch = epoch + 1
-            save_checkpoint(directory / MODEL_FILE, model, epoch=epoch + 1, metrics=row)
-        epoch += 1
-        step = 0
-        partial = [0.0] * 8
-        _write_metrics(directory / METRICS_FILE, history)
-        save_last(epoch, step, elapsed + time.perf_counter() - started)
-        last_save = time.perf_counter()
-        if board is not None:
-            for key, value in row.items():
-                if key != "epoch":
-                    board.add_scalar(key, value, epoch)
-            board.flush()
-        log(
-            f"epoch {epoch}/{config.epochs}: train loss {row['train_loss']:.4f}, val loss "
-            f"{row['val_loss']:.4f}, program reconstruction {100 * row['program_accuracy']:.2f}%, "
-            f"execution reconstruction {100 * row['execution_accuracy']:.2f}% "
-            f"({row['programs_per_second']:.0f} programs/s)"
-        )
+            train_seconds = before + time.perf_counter() - epoch_start
+            metrics = reconstruction_metrics(
+                model, validation, splits.semantics, config, seed=config.seed
+            )
+            lr = optimizer.param_groups[0]["lr"]
+            scheduler.step()
+            means = sums / max(seen, 1)
+            v = metrics.losses
+            row = {
+                "epoch": epoch + 1, "lr": lr,
+                "train_loss": means[0], "train_reconstruction": means[1], "train_kl": means[2],
+                "train_executor": means[3], "train_token_accuracy": means[4],
+                "train_action_accuracy": means[5],
+                "val_loss": v.total, "val_reconstruction": v.reconstruction, "val_kl": v.kl,
+                "val_executor": v.executor, "val_token_accuracy": v.token_accuracy,
+                "val_action_accuracy": v.action_accuracy,
+                "program_accuracy": metrics.program_accuracy,
+                "execution_accuracy": metrics.execution_accuracy,
+                "epoch_seconds": train_seconds,
+                "programs_per_second": seen / train_seconds if train_seconds > 0 else 0.0,
+            }  # fmt: skip
+            row = {key: float(value) for key, value in row.items()} | {"epoch": epoch + 1}
+            history.append(row)
+            if best_epoch is None or _selection_key(row) > _selection_key(history[best_epoch - 1]):
+                best_epoch = epoch + 1
+                save_checkpoint(directory / MODEL_FILE, model, epoch=epoch + 1, metrics=row)
+            epoch += 1
+            step = 0
+            partial = [0.0] * 8
+            _write_metrics(directory / METRICS_FILE, history)
+            save_last(epoch, step, elapsed + time.perf_counter() - started)
+            last_save = time.perf_counter()
+            if board is not None:
+                for key, value in row.items():
+                    if key != "epoch":
+                        board.add_scalar(key, value, epoch)
+                board.flush()
+            log(
+                f"epoch {epoch}/{config.epochs}: train loss {row['train_loss']:.4f}, val loss "
+                f"{row['val_loss']:.4f}, program reconstruction "
+                f"{100 * row['program_accuracy']:.2f}%, execution reconstruction "
+                f"{100 * row['execution_accuracy']:.2f}% "
+                f"({row['programs_per_second']:.0f} programs/s)"
+            )
     if board is not None:
         board.close()
     best = history[best_epoch - 1] if best_epoch is not None else None
