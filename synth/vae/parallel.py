@@ -36,6 +36,7 @@ import zlib
 from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
@@ -240,19 +241,38 @@ class GradientShards:
         context = multiprocessing.get_context("spawn")
         checksum = fingerprint(train)
         self._helpers = []
+        replies = []
         for rank in range(1, self.world):
+            receive, send = context.Pipe(duplex=False)
             arguments = (init, rank, self.world, directory, len(train), checksum, model_config,
-                         config)  # fmt: skip
+                         config, send)  # fmt: skip
             self._helpers.append(
                 context.Process(
                     target=_helper_main, args=arguments, name=f"vae-shard-{rank}", daemon=True
                 )
             )
-        for helper in self._helpers:
-            helper.start()
-        dist.init_process_group("gloo", init_method=init, rank=0, world_size=self.world,
-                                timeout=_TIMEOUT)  # fmt: skip
+            replies.append(receive)
         self._open = True
+        try:
+            for helper in self._helpers:
+                helper.start()
+            # Each helper says when its data is loaded (or why it cannot train) before the
+            # rendezvous, which would otherwise wait for a dead helper until its timeout.
+            for helper, reply in zip(self._helpers, replies, strict=True):
+                while not reply.poll(1.0):
+                    if not helper.is_alive():
+                        raise KarelError(
+                            f"the training helper process {helper.name} exited (code "
+                            f"{helper.exitcode}) before it was ready; train with --processes 1"
+                        )
+                problem = reply.recv()
+                if problem is not None:
+                    raise KarelError(f"the training helper process {helper.name}: {problem}")
+            dist.init_process_group("gloo", init_method=init, rank=0, world_size=self.world,
+                                    timeout=_TIMEOUT)  # fmt: skip
+        except BaseException:
+            self.abort()
+            raise
 
     @property
     def helper_pids(self) -> list[int]:
@@ -314,12 +334,14 @@ class GradientShards:
         if not self._open:
             return
         self._open = False
-        for helper in self._helpers:
+        started = [helper for helper in self._helpers if helper.pid is not None]
+        for helper in started:
             helper.terminate()
-        for helper in self._helpers:
+        for helper in started:
             helper.join()
-        with contextlib.suppress(Exception):
-            dist.destroy_process_group()
+        if dist.is_initialized():
+            with contextlib.suppress(Exception):
+                dist.destroy_process_group()
         self._scratch.cleanup()
 
 
@@ -349,19 +371,27 @@ def _helper_main(
     expected: int,
     model_config: ModelConfig,
     config: TrainConfig,
+    ready: Connection,
 ) -> None:
     """A helper process: build its slices and compute their gradients until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     torch.set_num_threads(config.threads or 1)
     retain_freed_memory()
-    train, _ = load_split(directory, "train", max_len=model_config.max_len, programs=programs)
+    try:
+        train, _ = load_split(directory, "train", max_len=model_config.max_len, programs=programs)
+    except KarelError as error:
+        ready.send(str(error))
+        return
+    if fingerprint(train) != expected:
+        ready.send(
+            f"{directory}: it read other training programs than the trainer (has the dataset "
+            "changed since the run started?)"
+        )
+        return
+    ready.send(None)
+    ready.close()
     dist.init_process_group("gloo", init_method=init, rank=rank, world_size=world,
                             timeout=_TIMEOUT)  # fmt: skip
-    if fingerprint(train) != expected:
-        raise KarelError(
-            f"{directory}: the helper process read other training programs than the trainer "
-            "(has the dataset changed during the run?)"
-        )
     model = ProgramVAE(model_config)
     model.train()
     header = _Header(config.batch_size)

@@ -132,3 +132,20 @@ def test_two_processes_train_as_one_process(tmp_path: Path, dataset_dir: str) ->
         for key in ("train_loss", "train_reconstruction", "train_kl", "train_executor",
                     "val_loss", "program_accuracy"):  # fmt: skip
             assert got[key] == pytest.approx(want[key], rel=1e-4, abs=1e-6), key
+
+
+def test_a_helper_that_reads_other_data_stops_the_run_with_a_clear_error(
+    tmp_path: Path, dataset_dir: str
+) -> None:
+    """The helper loads the train split itself; if it finds other programs than the trainer
+    holds, the start fails at once with the reason (no rendezvous waiting for it)."""
+    from karel_lang.errors import KarelError
+    from synth.vae.parallel import GradientShards
+
+    other = tmp_path / "other-data"
+    generate_dataset(DatasetConfig(n=30, seed=99, chunk_size=30), other, progress=False)
+    train = load_splits(str(other)).train
+    config = TrainConfig(batch_size=8, processes=2)
+    with pytest.raises(KarelError, match="other training programs"):
+        GradientShards(train, dataset_dir, ModelConfig(**_TINY), config)
+    assert not torch.distributed.is_initialized()
