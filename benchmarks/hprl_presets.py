@@ -9,8 +9,10 @@ Each variant replaces fields of `rl.hprl.agents.PPO_PRESETS["default"]` (a JSON 
 `PPOSettings` fields; `default={}` is the preset as shipped) and runs `hprl-ppo` on the task for
 each seed, as `karel search --method hprl-ppo --budget N --seed S` does (a run stops once its
 deterministic policy solves the suite's evaluation configurations). The table gives, per
-variant, the seeds solved, the mean best evaluation return and the median macro steps to solve
-(over solved seeds). These are learning outcomes, not timings.
+variant, the seeds solved, the mean best evaluation return, the median macro steps to solve
+(over solved seeds) and the mean last evaluation return (the deterministic policy's return at
+the end of the run: below the best where the policy moved away from its best program). These
+are learning outcomes, not timings.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import dataclasses
 import json
 import statistics
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -58,10 +61,15 @@ def main(argv: list[str] | None = None) -> int:
             for seed in parse_seeds(args.seeds):
                 score = Evaluator(args.task, args.suite)
                 spec = RunSpec("hprl-ppo", score.search_problem(), args.budget, seed, {})
-                result = run_search(spec, score, progress=False)
+                with tempfile.TemporaryDirectory(prefix="hprl-preset-") as out:
+                    result = run_search(spec, score, out_dir=out, progress=False)
+                    report = json.loads((Path(out) / "result.json").read_text())["report"]
+                curve = [[p["macro_steps"], p["evaluation_return"]] for p in report["curve"]]
                 outcome = {"variant": name, "fields": fields, "seed": seed,
                            "best_return": result.best_return,
-                           "macro_steps_to_solve": result.evaluations_to_solve()}  # fmt: skip
+                           "macro_steps_to_solve": result.evaluations_to_solve(),
+                           "last_return": curve[-1][1] if curve else None,
+                           "curve": curve}  # fmt: skip
                 outcomes.append(outcome)
                 runs.append(outcome)
             solved = [o["macro_steps_to_solve"] for o in outcomes if o["macro_steps_to_solve"]]
@@ -69,16 +77,21 @@ def main(argv: list[str] | None = None) -> int:
                 "variant": name, "fields": fields, "seeds": len(outcomes), "solved": len(solved),
                 "mean_best_return": statistics.fmean(o["best_return"] for o in outcomes),
                 "median_macro_steps_to_solve": statistics.median(solved) if solved else None,
+                "mean_last_return": statistics.fmean(
+                    o["last_return"] for o in outcomes if o["last_return"] is not None
+                ) if any(o["last_return"] is not None for o in outcomes) else None,
             })  # fmt: skip
     finally:
         agents.PPO_PRESETS["default"] = shipped
     print(f"{args.task} ({args.suite}), {args.budget:,} macro steps per run")
-    print(f"{'variant':<16} {'solved':>8} {'mean best':>10} {'median to solve':>16}")
+    print(f"{'variant':<16} {'solved':>8} {'mean best':>10} {'median to solve':>16} {'last':>6}")
     for row in rows:
         median = row["median_macro_steps_to_solve"]
+        last = row["mean_last_return"]
         print(
             f"{row['variant']:<16} {row['solved']:>4}/{row['seeds']:<3} "
-            f"{row['mean_best_return']:>10.3f} {'–' if median is None else f'{median:,.0f}':>16}"
+            f"{row['mean_best_return']:>10.3f} {'–' if median is None else f'{median:,.0f}':>16} "
+            f"{'–' if last is None else f'{last:.3f}':>6}"
         )
     if args.json:
         payload = {
