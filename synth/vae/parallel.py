@@ -38,7 +38,6 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -50,6 +49,7 @@ from karel_lang.errors import KarelError
 from synth.vae.config import ModelConfig, TrainConfig
 from synth.vae.data import Batch, DemoSet, load_split
 from synth.vae.forcing import teacher_forced
+from synth.vae.losses import Losses
 from synth.vae.memory import retain_freed_memory
 from synth.vae.model import ProgramVAE
 
@@ -136,10 +136,8 @@ def shard_gradients(
     return torch.tensor([float(v.detach()) for v in values], dtype=torch.float64)
 
 
-def losses_from_sums(sums: torch.Tensor, counts: BatchCounts, config: TrainConfig) -> Any:
+def losses_from_sums(sums: torch.Tensor, counts: BatchCounts, config: TrainConfig) -> Losses:
     """The batch's `Losses` (0-d tensors) from the all-reduced slice sums."""
-    from synth.vae.train import Losses  # train imports this module
-
     token_ce, kl_sum, action_ce, tokens_right, actions_right = sums.tolist()
     reconstruction = token_ce / counts.tokens
     kl = kl_sum / counts.latents
@@ -290,7 +288,7 @@ class GradientShards:
         following: np.ndarray | None,
         batch: Batch | None,
         generator: torch.Generator,
-    ) -> Any:
+    ) -> Losses:
         """The gradients of the whole batch `rows` into `model`'s `.grad`, and its `Losses`.
 
         `batch` is rank 0's slice (`rows(rows)`; None if empty), `following` the next batch's

@@ -69,6 +69,7 @@ from synth.vae.config import ModelConfig, TrainConfig
 from synth.vae.data import Batch, DemoSet, Splits
 from synth.vae.decode import decode_latents
 from synth.vae.forcing import decoder_logits, encode, executor_logits, packing, teacher_forced
+from synth.vae.losses import Losses
 from synth.vae.memory import retain_freed_memory
 from synth.vae.model import ProgramVAE, kl_divergence, masked_logits
 from synth.vae.parallel import GradientShards, gradient_shards
@@ -84,18 +85,6 @@ __all__ = [
     "step_gradients",
     "train_vae",
 ]
-
-
-@dataclass(frozen=True, slots=True)
-class Losses:
-    """The loss terms of a batch (tensors while training, floats once averaged)."""
-
-    total: Any
-    reconstruction: Any
-    kl: Any
-    executor: Any
-    token_accuracy: Any
-    action_accuracy: Any
 
 
 def batch_losses(

@@ -198,6 +198,15 @@ budget = 1000000
 """
 
 
+def _sigint_as_in_a_terminal() -> None:
+    """The command's SIGINT disposition, set in the child before it starts (`preexec_fn`).
+
+    A shell without job control starts background commands with SIGINT ignored, and Python
+    then installs no KeyboardInterrupt handler; the command gets SIGINT's default, as a
+    terminal's foreground job has, however the tests were launched."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_to_the_driver_alone_checkpoints_the_running_cell_and_stops(
     tmp_path, signum
@@ -212,7 +221,8 @@ def test_a_signal_to_the_driver_alone_checkpoints_the_running_cell_and_stops(
     store = tmp_path / "store"
     command = [sys.executable, "-m", "karel_cli", "experiment", "run", str(path)]
     command += ["--store", str(store), "--workers", "1", "--no-progress"]
-    driver = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
+    driver = subprocess.Popen(command, stderr=subprocess.PIPE, text=True,
+                              preexec_fn=_sigint_as_in_a_terminal)  # fmt: skip
     cells = list(load_experiment(path).cells())
     checkpoint = Store(store).cell_dir(cells[0].id) / "run" / "checkpoint.json"
     deadline = time.monotonic() + 180

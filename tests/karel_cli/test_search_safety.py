@@ -164,6 +164,15 @@ def test_a_damaged_checkpoint_is_a_one_line_error(tmp_path, capsys, damage) -> N
     assert err.startswith("karel search: error: ") and len(err.strip().splitlines()) == 1
 
 
+def _sigint_as_in_a_terminal() -> None:
+    """The command's SIGINT disposition, set in the child before it starts (`preexec_fn`).
+
+    A shell without job control starts background commands with SIGINT ignored, and Python
+    then installs no KeyboardInterrupt handler; the command gets SIGINT's default, as a
+    terminal's foreground job has, however the tests were launched."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize(
     ("target", "signum"),
     [("driver", signal.SIGINT), ("driver", signal.SIGTERM), ("group", signal.SIGINT)],
@@ -179,7 +188,8 @@ def test_a_signal_checkpoints_a_seed_groups_running_seed(tmp_path, target, signu
     command = [sys.executable, "-m", "karel_cli", "search", "--task", "DoorKey", "--suite",
                "lelis", "--method", "hc", "--budget", "1000000", "--seeds", "0-2",
                "--workers", "1", "--out", str(out), "--no-progress"]  # fmt: skip
-    driver = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    driver = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                              preexec_fn=_sigint_as_in_a_terminal)  # fmt: skip
     checkpoint = out / "seed_0" / CHECKPOINT_FILE
     deadline = time.monotonic() + 180
     while not checkpoint.exists() and driver.poll() is None and time.monotonic() < deadline:
