@@ -51,7 +51,7 @@ from synth.vae.data import Batch, DemoSet, load_split
 from synth.vae.forcing import teacher_forced
 from synth.vae.losses import Losses
 from synth.vae.memory import retain_freed_memory
-from synth.vae.model import ProgramVAE
+from synth.vae.model import ProgramVAE, kl_divergence
 
 __all__ = ["BatchCounts", "GradientShards", "fingerprint", "shard_gradients", "shard_rows"]
 
@@ -117,7 +117,7 @@ def shard_gradients(
     )  # fmt: skip
     reconstruction = F.cross_entropy(forced.token_logits, forced.token_targets, reduction="sum")
     mu, log_sigma = forced.mu, forced.log_sigma
-    kl = 0.5 * torch.sum(mu * mu + torch.exp(2.0 * log_sigma) - 2.0 * log_sigma - 1.0)
+    kl = kl_divergence(mu, log_sigma) * mu.numel()  # the sum over the slice's entries
     share = reconstruction / counts.tokens + config.beta * kl / counts.latents
     executor = torch.zeros((), dtype=reconstruction.dtype)
     correct_actions = torch.zeros(())
@@ -313,29 +313,24 @@ class GradientShards:
         """Stop the helpers (after a normal end: a broken run terminates them)."""
         if not self._open:
             return
-        self._open = False
         try:
             self._header.pack(_STOP, np.zeros(0, dtype=np.int64), None)
             dist.broadcast(self._header.tensor, src=0)
-        finally:
             for helper in self._helpers:
                 helper.join(timeout=30)
-            for helper in self._helpers:
-                if helper.is_alive():
-                    helper.terminate()
-                    helper.join()
-            dist.destroy_process_group()
-            self._scratch.cleanup()
+        finally:
+            self.abort()
 
     def abort(self) -> None:
-        """Terminate the helpers without the stop message (rank 0 is failing)."""
+        """Terminate the helpers still running (all of them when rank 0 fails, without the
+        stop message) and release the process group."""
         if not self._open:
             return
         self._open = False
-        started = [helper for helper in self._helpers if helper.pid is not None]
-        for helper in started:
-            helper.terminate()
-        for helper in started:
+        running = [helper for helper in self._helpers if helper.pid is not None]
+        for helper in running:
+            if helper.is_alive():
+                helper.terminate()
             helper.join()
         if dist.is_initialized():
             with contextlib.suppress(Exception):
