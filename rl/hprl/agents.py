@@ -56,6 +56,7 @@ from typing import Any
 
 import torch
 from gymnasium import spaces
+from stable_baselines3.common.policies import ActorCriticCnnPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
@@ -92,6 +93,50 @@ class HprlCnn(BaseFeaturesExtractor):
         return self.net(unique.view(-1, *observations.shape[1:]))[inverse]
 
 
+class BoundedMean(nn.Module):
+    """The Gaussian's mean as `bound * tanh(linear(features))`.
+
+    PPO decodes tanh(z) of its sample z. With an unbounded mean, every cell of the 2.5M grid
+    that got stuck had a mean of 10^7-10^9 in every dimension (TopOff, Maze seed 0): tanh was
+    saturated, every sample decoded to the same program, so the policy gradient had nothing to
+    compare and the run could never leave that program. A bounded mean keeps samples where the
+    decoder's input still varies with them."""
+
+    def __init__(self, linear: nn.Linear, bound: float) -> None:
+        super().__init__()
+        self.linear = linear
+        self.bound = bound
+
+    def forward(self, latent: torch.Tensor) -> torch.Tensor:
+        return self.bound * torch.tanh(self.linear(latent))
+
+
+class _BoundedMeanHead:
+    """Mixin for an SB3 actor-critic policy: `BoundedMean` as its action head."""
+
+    def __init__(self, *args: Any, mean_bound: float, **kwargs: Any) -> None:
+        self.mean_bound = mean_bound
+        super().__init__(*args, **kwargs)
+
+    def _build(self, lr_schedule: Any) -> None:
+        super()._build(lr_schedule)  # type: ignore[misc]  # the optimiser holds the head's parameters
+        self.action_net = BoundedMean(self.action_net, self.mean_bound)  # type: ignore[has-type]
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "mean_bound": self.mean_bound}  # type: ignore[misc]
+
+
+class BoundedMeanCnnPolicy(_BoundedMeanHead, ActorCriticCnnPolicy):
+    """SB3's CNN actor-critic with a bounded action mean."""
+
+
+def _bounded_recurrent_policy() -> type:
+    """sb3-contrib's CNN-LSTM actor-critic with a bounded action mean (imported on use)."""
+    from sb3_contrib.common.recurrent.policies import RecurrentActorCriticCnnPolicy
+
+    return type("BoundedMeanCnnLstmPolicy", (_BoundedMeanHead, RecurrentActorCriticCnnPolicy), {})
+
+
 @dataclass(frozen=True)
 class PPOSettings:
     """One PPO preset (see the module docstring for the sources)."""
@@ -112,6 +157,9 @@ class PPOSettings:
     ent_coef_one_stroke: float = 0.1
     log_std_init: float = 0.0
     """The Gaussian's initial log-std (HPRL: 0)."""
+    mean_bound: float | None = None
+    """None: the Gaussian's mean is the linear head's output (HPRL, SB3). A number b: the mean
+    is b * tanh(head output), so it cannot drift to where tanh(sample) is saturated."""
 
     def for_task(self, task: str) -> PPOSettings:
         """OneStroke takes its own entropy coefficient."""
@@ -197,6 +245,9 @@ def make_ppo(env: Any, settings: PPOSettings, *, recurrent: bool, seed: int, **k
         **_policy_kwargs(settings.adam_eps), "net_arch": {"pi": [], "vf": []},
         "log_std_init": settings.log_std_init,
     }  # fmt: skip
+    bounded = settings.mean_bound is not None
+    if bounded:
+        policy_kwargs["mean_bound"] = settings.mean_bound
     common: dict[str, Any] = dict(
         learning_rate=settings.learning_rate, n_steps=settings.n_steps,
         batch_size=settings.batch_size, n_epochs=settings.n_epochs, gamma=settings.gamma,
@@ -210,10 +261,12 @@ def make_ppo(env: Any, settings: PPOSettings, *, recurrent: bool, seed: int, **k
 
         policy_kwargs.update(lstm_hidden_size=64, n_lstm_layers=1, shared_lstm=True,
                              enable_critic_lstm=False)  # fmt: skip
-        return RecurrentPPO("CnnLstmPolicy", env, policy_kwargs=policy_kwargs, **common, **kwargs)
+        policy = _bounded_recurrent_policy() if bounded else "CnnLstmPolicy"
+        return RecurrentPPO(policy, env, policy_kwargs=policy_kwargs, **common, **kwargs)
     from stable_baselines3 import PPO
 
-    return PPO("CnnPolicy", env, policy_kwargs=policy_kwargs, **common, **kwargs)
+    policy = BoundedMeanCnnPolicy if bounded else "CnnPolicy"
+    return PPO(policy, env, policy_kwargs=policy_kwargs, **common, **kwargs)
 
 
 def make_sac(env: Any, settings: SACSettings, *, seed: int, **kwargs: Any):
