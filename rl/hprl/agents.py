@@ -157,6 +157,9 @@ class PPOSettings:
     ent_coef_one_stroke: float = 0.1
     log_std_init: float = 0.0
     """The Gaussian's initial log-std (HPRL: 0)."""
+    learn_log_std: bool = True
+    """False: the log-std stays at `log_std_init` (the policy keeps exploring at that spread;
+    the deterministic policy, which is what is scored, is the mean either way)."""
     mean_bound: float | None = None
     """None: the Gaussian's mean is the linear head's output (HPRL, SB3). A number b: the mean
     is b * tanh(head output), so it cannot drift to where tanh(sample) is saturated."""
@@ -262,11 +265,19 @@ def make_ppo(env: Any, settings: PPOSettings, *, recurrent: bool, seed: int, **k
         policy_kwargs.update(lstm_hidden_size=64, n_lstm_layers=1, shared_lstm=True,
                              enable_critic_lstm=False)  # fmt: skip
         policy = _bounded_recurrent_policy() if bounded else "CnnLstmPolicy"
-        return RecurrentPPO(policy, env, policy_kwargs=policy_kwargs, **common, **kwargs)
+        model = RecurrentPPO(policy, env, policy_kwargs=policy_kwargs, **common, **kwargs)
+        return _fix_log_std(model, settings)
     from stable_baselines3 import PPO
 
     policy = BoundedMeanCnnPolicy if bounded else "CnnPolicy"
-    return PPO(policy, env, policy_kwargs=policy_kwargs, **common, **kwargs)
+    return _fix_log_std(PPO(policy, env, policy_kwargs=policy_kwargs, **common, **kwargs), settings)
+
+
+def _fix_log_std(model: Any, settings: PPOSettings) -> Any:
+    """Freeze the log-std when the preset says so (Adam skips a parameter without gradient)."""
+    if not settings.learn_log_std:
+        model.policy.log_std.requires_grad_(False)
+    return model
 
 
 def make_sac(env: Any, settings: SACSettings, *, seed: int, **kwargs: Any):
