@@ -19,8 +19,19 @@ Presets, each with its source:
   temperature 0.0002, actor every 200 gradient steps and target every 200 (the table's "Actor
   Update Frequency" and "Critic Target Update Frequency"), 2x10^4 seed steps, lr 1e-5, batch
   1024.
-- `default`: this project's choice for a 2-core budget of at most 2.5M macro steps, tuned on
-  StairClimber (the known-answer test; `tests/rl/test_hprl_learning.py`): lr 3e-3, 16 envs x
+- `default`: this project's choice for a 2-core budget of at most 2.5M macro steps:
+  `default-unbounded` (below) with the action mean bounded to 1 * tanh(head output)
+  (`mean_bound`). Why: PPO decodes tanh of its sample, and under `default-unbounded` the mean of
+  every 2.5M-step grid cell that stopped improving had run off to where tanh is saturated
+  (|mu| of 10^7-10^9 on TopOff and Maze, about 10 with sigma 0.06 on CleanHouse:
+  `benchmarks/hprl_policy_stats.py`); every sample then decodes to the same program, and the
+  run can never leave it. With the bound, at 204,800 macro steps on the stuck cells' seeds,
+  Maze seed 0 solves (10,240; unbounded best 0.3), CleanHouse seed 0 reaches 0.68 (0.28) and
+  TopOff seed 0 keeps its best program (last 0.486, unbounded 0.057); FourCorners seed 1
+  stays at 0.75 (a spread collapsed to 0.07, which the bound does not address) and
+  StairClimber seed 0 is not solved in 102,400 (seeds 1 and 2 are, at 8,192 and 16,384)
+  (`benchmarks/hprl_presets.py`; README).
+- `default-unbounded`: the first project default, tuned on StairClimber: lr 3e-3, 16 envs x
   32 steps, 10 epochs of 4 minibatches (128), clip 0.4, no entropy bonus, log-std initialised
   to -0.8, the rest as `hprl-code`. Why: the action is 64-d, so a sample's log-probability
   ratio moves about 8 (= sqrt 64) times faster than one coordinate of the mean, and PPO's clip
@@ -31,15 +42,19 @@ Presets, each with its source:
   (`benchmarks/hprl_presets.py`). A log-std of -0.8 (sigma 0.45,
   pre-tanh) matches the spread of the VAE's program embeddings (their mu has a standard
   deviation of about 0.45 per dimension, tanh(mu) 0.38), where sigma 1 draws latents mostly
-  from outside them. An entropy bonus only keeps sigma high. Not yet tuned against the
-  published returns of the other tasks. SAC, not tuned at all: `hprl-code` with 10^3 seed
-  steps (a tenth of the authors', for short runs); its actor every 10 and target every 20
-  gradient steps are the authors' values, kept until a measurement says otherwise.
-- `default-entropy` (PPO only): `default` with an entropy bonus of 0.05 (the authors'
-  coefficient). At 204,800 macro steps on five paired seeds it left fewer policies stuck on one
-  composed program than `default` (mean best evaluation return 0.82 against 0.47; README,
-  `benchmarks/results/hprl_presets_*_entropy.json`); measured at 2.5M as its own experiment
-  entry before it can replace `default`.
+  from outside them. An entropy bonus only keeps sigma high. SAC, not tuned at all:
+  `hprl-code` with 10^3 seed steps (a tenth of the authors', for short runs); its actor every
+  10 and target every 20 gradient steps are the authors' values, kept until a measurement
+  says otherwise.
+- `default-entropy` (PPO only): `default-unbounded` with an entropy bonus of 0.05 (the
+  authors' coefficient). At 204,800 macro steps on five paired seeds it left fewer policies
+  stuck on one composed program than `default-unbounded` (mean best evaluation return 0.82
+  against 0.47; README, `benchmarks/results/hprl_presets_*_entropy.json`), but it broke
+  StairClimber seed 0, which the unbounded default solves.
+
+A preset's values never change under its name: an experiment cell's id hashes the preset's
+name, not its values (the cells of the first default were renamed to `default-unbounded` when
+`default` got its bound).
 
 SAC is `rl.hprl.delayed_sac.DelayedActorSAC`: SB3's SAC with the authors' delayed actor (and
 temperature) update, and with its target interval counted over the whole run (SB3's own
@@ -191,7 +206,7 @@ class SACSettings:
 PPO_PRESETS: dict[str, PPOSettings] = {
     "hprl-code": PPOSettings(learning_rate=1e-5),
     "hprl-paper": PPOSettings(learning_rate=5e-5, ent_coef=0.1, ent_coef_one_stroke=0.1),
-    "default": PPOSettings(
+    "default-unbounded": PPOSettings(
         learning_rate=3e-3,
         n_steps=32,
         n_epochs=10,
@@ -202,8 +217,9 @@ PPO_PRESETS: dict[str, PPOSettings] = {
         log_std_init=-0.8,
     ),
 }
+PPO_PRESETS["default"] = replace(PPO_PRESETS["default-unbounded"], mean_bound=1.0)
 PPO_PRESETS["default-entropy"] = replace(
-    PPO_PRESETS["default"], ent_coef=0.05, ent_coef_one_stroke=0.05
+    PPO_PRESETS["default-unbounded"], ent_coef=0.05, ent_coef_one_stroke=0.05
 )
 SAC_PRESETS: dict[str, SACSettings] = {
     "hprl-code": SACSettings(learning_rate=1e-4),

@@ -260,7 +260,8 @@ class _HprlStrategy(Strategy):
 class _Common:
     preset: str = option(
         "default",
-        "hyper-parameters: default, hprl-code, hprl-paper or (PPO only) default-entropy",
+        "hyper-parameters: default, hprl-code, hprl-paper or (PPO only) default-unbounded, "
+        "default-entropy (rl/hprl/agents.py gives each one's source)",
     )
     horizon: int = option(5, "sub-programs per episode (HPRL: 5)")
     reward: str = option("dense", "dense or episodic (the paper's ablation)")
