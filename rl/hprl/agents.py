@@ -10,7 +10,8 @@ Presets, each with its source:
 
 - `hprl-code`: the authors' run scripts (SPEC §7): Adam lr 1e-5, eps 1e-5; 16 envs x 800
   steps; 3 epochs of 16 minibatches of 800 (SB3 draws its minibatches at random, not one env's
-  800 steps each); clip 0.2 with a clipped value loss; value coef 0.5; grad norm 0.5; gamma
+  800 steps each); clip 0.2 with a clipped value loss (see below: SB3's is not quite the
+  authors'); value coef 0.5; grad norm 0.5; gamma
   0.99; GAE lambda 0.95; normalised advantages; entropy 0.05 (0.1 on OneStroke). SAC (the code's
   defaults in `pretrain/cfg_option_new_vae.py`; no script exists): initial temperature 0.1,
   actor (with the temperature) every 10 gradient steps, critic target every 20, 10^4 seed
@@ -20,18 +21,23 @@ Presets, each with its source:
   Update Frequency" and "Critic Target Update Frequency"), 2x10^4 seed steps, lr 1e-5, batch
   1024.
 - `default`: this project's choice for a 2-core budget of at most 2.5M macro steps:
-  `default-unbounded` (below) with the action mean bounded to 1 * tanh(head output)
-  (`mean_bound`). Why: PPO decodes tanh of its sample, and under `default-unbounded` the mean of
-  every 2.5M-step grid cell that stopped improving had run off to where tanh is saturated
-  (|mu| of 10^7-10^9 on TopOff and Maze, about 10 with sigma 0.06 on CleanHouse:
-  `benchmarks/hprl_policy_stats.py`); every sample then decodes to the same program, and the
-  run can never leave it. With the bound, at 204,800 macro steps on the stuck cells' seeds,
-  Maze seed 0 solves (10,240; unbounded best 0.3), CleanHouse seed 0 reaches 0.68 (0.28) and
-  TopOff seed 0 keeps its best program (last 0.486, unbounded 0.057); FourCorners seed 1
-  stays at 0.75 (a spread collapsed to 0.07, which the bound does not address) and
-  StairClimber seed 0 is not solved in 102,400 (seeds 1 and 2 are, at 8,192 and 16,384)
-  (`benchmarks/hprl_presets.py`; README).
-- `default-unbounded`: the first project default, tuned on StairClimber: lr 3e-3, 16 envs x
+  `default-v1` (below) with an unclipped value loss (`clip_range_vf` None). Why: in every
+  2.5M grid cell of `default-v1` that stopped improving, the critic was broken: it predicted
+  returns of 18 (FourCorners) to 10^11 (TopOff, Maze) where true returns lie in [-1, 1]
+  (`benchmarks/hprl_policy_stats.py`). SB3's `clip_range_vf` clips the new value prediction to
+  within 0.2 of the old one and takes the squared error of the clipped prediction only, so a
+  critic that has drifted gets no gradient back; the actor's updates move the CNN that actor
+  and critic share, so the values (and the features, on TopOff and Maze to 10^8) drift
+  further; the advantages are then noise, and the policy's mean runs off to where tanh is
+  saturated, where every sample decodes to the same program. The authors' code (and
+  pytorch-a2c-ppo-acktr, which it follows) takes the larger of the clipped and unclipped
+  errors, which keeps that gradient; the unclipped loss keeps it too. On the stuck cells'
+  seeds (`benchmarks/hprl_presets.py`; README): StairClimber seed 0 solves at 4,608 macro
+  steps (`default-v1`: 12,288), Maze seed 0 at 5,632 (best 0.3 in 2.5M), FourCorners seed 1
+  at 122,880 (0.75), TopOff seed 0 reaches 0.64 in 204,800 (0.51). A bounded mean
+  (`mean_bound`) was tried first and is kept as an option; with the unclipped loss it did not
+  help (FourCorners seed 1 stayed at 0.75 with it).
+- `default-v1`: the first project default, tuned on StairClimber: lr 3e-3, 16 envs x
   32 steps, 10 epochs of 4 minibatches (128), clip 0.4, no entropy bonus, log-std initialised
   to -0.8, the rest as `hprl-code`. Why: the action is 64-d, so a sample's log-probability
   ratio moves about 8 (= sqrt 64) times faster than one coordinate of the mean, and PPO's clip
@@ -46,15 +52,20 @@ Presets, each with its source:
   `hprl-code` with 10^3 seed steps (a tenth of the authors', for short runs); its actor every
   10 and target every 20 gradient steps are the authors' values, kept until a measurement
   says otherwise.
-- `default-entropy` (PPO only): `default-unbounded` with an entropy bonus of 0.05 (the
-  authors' coefficient). At 204,800 macro steps on five paired seeds it left fewer policies
-  stuck on one composed program than `default-unbounded` (mean best evaluation return 0.82
-  against 0.47; README, `benchmarks/results/hprl_presets_*_entropy.json`), but it broke
-  StairClimber seed 0, which the unbounded default solves.
+- `default-entropy` (PPO only): `default-v1` with an entropy bonus of 0.05 (the authors'
+  coefficient). At 204,800 macro steps on five paired seeds it left fewer policies stuck on
+  one composed program than `default-v1` (mean best evaluation return 0.82 against 0.47;
+  README, `benchmarks/results/hprl_presets_*_entropy.json`), but it broke StairClimber seed 0,
+  which `default-v1` solves.
 
-A preset's values never change under its name: an experiment cell's id hashes the preset's
-name, not its values (the cells of the first default were renamed to `default-unbounded` when
-`default` got its bound).
+A preset's values never change under its name once a grid cell has used it: an experiment
+cell's id hashes the preset's name, not its values (the cells of the first default were
+renamed to `default-v1` when `default` changed).
+
+SB3's clipped value loss: SB3 computes `(returns - clip(v, v_old - c, v_old + c))^2`, the
+authors' code `max((returns - v)^2, (returns - clip(...))^2)`. The `hprl-code` and
+`hprl-paper` presets use SB3's `clip_range_vf` 0.2, so they differ from the authors' code in
+that term (not yet replaced: it needs a PPO subclass with its own loss).
 
 SAC is `rl.hprl.delayed_sac.DelayedActorSAC`: SB3's SAC with the authors' delayed actor (and
 temperature) update, and with its target interval counted over the whole run (SB3's own
@@ -111,11 +122,11 @@ class HprlCnn(BaseFeaturesExtractor):
 class BoundedMean(nn.Module):
     """The Gaussian's mean as `bound * tanh(linear(features))`.
 
-    PPO decodes tanh(z) of its sample z. With an unbounded mean, every cell of the 2.5M grid
-    that got stuck had a mean of 10^7-10^9 in every dimension (TopOff, Maze seed 0): tanh was
-    saturated, every sample decoded to the same program, so the policy gradient had nothing to
-    compare and the run could never leave that program. A bounded mean keeps samples where the
-    decoder's input still varies with them."""
+    PPO decodes tanh(z) of its sample z. In the stuck cells of `default-v1`'s 2.5M grid the
+    mean had run to 10^7-10^9 in every dimension (TopOff, Maze seed 0): tanh was saturated and
+    every sample decoded to the same program. A bounded mean keeps samples where the decoder's
+    input still varies with them. (The drift's cause was the critic; see the module docstring:
+    `default` fixes that instead and leaves the mean unbounded.)"""
 
     def __init__(self, linear: nn.Linear, bound: float) -> None:
         super().__init__()
@@ -206,7 +217,7 @@ class SACSettings:
 PPO_PRESETS: dict[str, PPOSettings] = {
     "hprl-code": PPOSettings(learning_rate=1e-5),
     "hprl-paper": PPOSettings(learning_rate=5e-5, ent_coef=0.1, ent_coef_one_stroke=0.1),
-    "default-unbounded": PPOSettings(
+    "default-v1": PPOSettings(
         learning_rate=3e-3,
         n_steps=32,
         n_epochs=10,
@@ -217,9 +228,9 @@ PPO_PRESETS: dict[str, PPOSettings] = {
         log_std_init=-0.8,
     ),
 }
-PPO_PRESETS["default"] = replace(PPO_PRESETS["default-unbounded"], mean_bound=1.0)
+PPO_PRESETS["default"] = replace(PPO_PRESETS["default-v1"], clip_range_vf=None)
 PPO_PRESETS["default-entropy"] = replace(
-    PPO_PRESETS["default-unbounded"], ent_coef=0.05, ent_coef_one_stroke=0.05
+    PPO_PRESETS["default-v1"], ent_coef=0.05, ent_coef_one_stroke=0.05
 )
 SAC_PRESETS: dict[str, SACSettings] = {
     "hprl-code": SACSettings(learning_rate=1e-4),

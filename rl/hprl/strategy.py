@@ -260,7 +260,7 @@ class _HprlStrategy(Strategy):
 class _Common:
     preset: str = option(
         "default",
-        "hyper-parameters: default, hprl-code, hprl-paper or (PPO only) default-unbounded, "
+        "hyper-parameters: default, hprl-code, hprl-paper or (PPO only) default-v1, "
         "default-entropy (rl/hprl/agents.py gives each one's source)",
     )
     horizon: int = option(5, "sub-programs per episode (HPRL: 5)")

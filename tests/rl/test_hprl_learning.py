@@ -23,7 +23,7 @@ BUDGET = 12_000
 
 def test_ppo_default_preset_solves_stair_climber(tmp_path):
     score = Evaluator("StairClimber", "hprl")
-    spec = RunSpec("hprl-ppo", score.search_problem(), budget=BUDGET, seed=1, config={})
+    spec = RunSpec("hprl-ppo", score.search_problem(), budget=BUDGET, seed=0, config={})
     result = run_search(spec, score, out_dir=tmp_path, progress=False)
     assert result.best_return == 1.0, result.history
     assert result.evaluations <= BUDGET  # stopped once solved
