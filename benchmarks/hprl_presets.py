@@ -5,9 +5,9 @@
         --variant 'clip 0.4={"clip_range": 0.4}' \
         --json benchmarks/results/hprl_presets_stairclimber.json
 
-Each variant replaces fields of `rl.hprl.agents.PPO_PRESETS["default"]` (a JSON object of
-`PPOSettings` fields; `default={}` is the preset as shipped) and runs `hprl-ppo` on the task for
-each seed, as `karel search --method hprl-ppo --budget N --seed S` does (a run stops once its
+Each variant replaces fields of the `--base` preset (`rl.hprl.agents.PPO_PRESETS`; `default`
+unless said) with a JSON object of `PPOSettings` fields (`default={}` is the base as shipped)
+and runs `hprl-ppo` on the task for each seed, as `karel search --method hprl-ppo --budget N --seed S` does (a run stops once its
 deterministic policy solves the suite's evaluation configurations). The table gives, per
 variant, the seeds solved, the mean best evaluation return, the median macro steps to solve
 (over solved seeds) and the mean last evaluation return (the deterministic policy's return at
@@ -47,7 +47,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", default="0-6")
     parser.add_argument(
         "--variant", type=_variant, action="append",
-        help="NAME=JSON: PPOSettings fields to replace in the default preset (repeatable)",
+        help="NAME=JSON: PPOSettings fields to replace in the --base preset (repeatable)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--base", default="default", choices=sorted(agents.PPO_PRESETS),
+        help="the preset the variants change (default: default; the pilots measured before "
+        "default changed name theirs with --base default-v1)",
     )  # fmt: skip
     parser.add_argument("--json", type=Path, help="write the runs and the table here")
     args = parser.parse_args(argv)
@@ -56,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     rows, runs = [], []
     try:
         for name, fields in variants.items():
-            agents.PPO_PRESETS["default"] = dataclasses.replace(shipped, **fields)
+            base = agents.PPO_PRESETS[args.base]
+            agents.PPO_PRESETS["default"] = dataclasses.replace(base, **fields)
             outcomes = []
             for seed in parse_seeds(args.seeds):
                 score = Evaluator(args.task, args.suite)
@@ -95,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     if args.json:
         payload = {
-            "task": args.task, "suite": args.suite, "budget": args.budget, "rows": rows,
+            "task": args.task, "suite": args.suite, "budget": args.budget, "base": args.base,
+            "rows": rows,
             "runs": runs,
             "command": " ".join(["python", "benchmarks/hprl_presets.py", *sys.argv[1:]]),
         }  # fmt: skip
