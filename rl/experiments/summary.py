@@ -26,12 +26,14 @@ RAN, IMPORTED, PARTIAL, MISSING = "ran", "imported", "partial", "missing"
 
 
 def best_at(points: list[list[float]], x: float) -> float | None:
-    """The last best-so-far value at or before `x` on a curve of (x, best) points."""
+    """The best value at or before `x` on a curve of (x, value) points. A search's curve holds
+    its best so far already; an RL trainer's (`hprl-ppo`, `drl`, ...) holds each evaluation's
+    return, which can fall, so this takes the running maximum."""
     best = None
     for used, value in points:
         if used is None or value is None or used > x:
             break
-        best = value
+        best = value if best is None else max(best, value)
     return best
 
 

@@ -18,7 +18,7 @@ from rl.experiments.backends import run_cells
 from rl.experiments.importer import import_benchmarks
 from rl.experiments.published import published_rows
 from rl.experiments.report import build_report
-from rl.experiments.summary import IMPORTED, MISSING, PARTIAL, RAN, groups
+from rl.experiments.summary import IMPORTED, MISSING, PARTIAL, RAN, best_at, groups
 from synth.runner import RunSpec, run_search
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -417,3 +417,12 @@ def test_the_dense_against_episodic_figure_draws_both_rewards(tmp_path, monkeypa
     figure = tmp_path / "report" / "figures" / "rewards-tiny-reward.png"
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "figures/rewards-tiny-reward.png" in text
+
+
+def test_best_at_is_the_best_so_far_also_on_a_curve_that_falls():
+    # An RL trainer's curve holds each evaluation's return (hprl-ppo's TopOff fell from 0.43
+    # to 0.10); a search's holds its best so far. The table's @N and the figures read both.
+    falling = [[512, 0.31], [1024, 0.43], [1536, 0.10], [2048, 0.24]]
+    assert [best_at(falling, x) for x in (100, 512, 1536, 4096)] == [None, 0.31, 0.43, 0.43]
+    rising = [[1, 0.2], [5, 0.5], [9, 0.9]]
+    assert [best_at(rising, x) for x in (4, 5, 100)] == [0.2, 0.5, 0.9]
