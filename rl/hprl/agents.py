@@ -130,7 +130,7 @@ class BoundedMean(nn.Module):
     input still varies with them. (The drift's cause was the critic; see the module docstring:
     `default` fixes that instead and leaves the mean unbounded.)"""
 
-    def __init__(self, linear: nn.Linear, bound: float) -> None:
+    def __init__(self, linear: nn.Module, bound: float) -> None:
         super().__init__()
         self.linear = linear
         self.bound = bound
@@ -142,13 +142,15 @@ class BoundedMean(nn.Module):
 class _BoundedMeanHead:
     """Mixin for an SB3 actor-critic policy: `BoundedMean` as its action head."""
 
+    action_net: nn.Module
+
     def __init__(self, *args: Any, mean_bound: float, **kwargs: Any) -> None:
         self.mean_bound = mean_bound
         super().__init__(*args, **kwargs)
 
     def _build(self, lr_schedule: Any) -> None:
         super()._build(lr_schedule)  # type: ignore[misc]  # the optimiser holds the head's parameters
-        self.action_net = BoundedMean(self.action_net, self.mean_bound)  # type: ignore[has-type]
+        self.action_net = BoundedMean(self.action_net, self.mean_bound)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "mean_bound": self.mean_bound}  # type: ignore[misc]
