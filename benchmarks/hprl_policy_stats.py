@@ -8,7 +8,8 @@ steps it prints the mean |mu| and max |mu| of the 64-d action mean, how many of 
 lie beyond |mu| > 2 (where tanh, which the decoder's input goes through, is saturated: samples
 there all decode to nearly the same latent), the mean sigma, the mean |feature| of the shared
 CNN that actor and critic read, and the critic's value (the return the critic predicts from
-that step; true returns lie in [-1, 1]); then the deterministic policy's composed program. `--preset` must be the run's own (it fixes the network's head).
+that step; true returns lie in [-1, 1]); then the deterministic policy's composed program.
+`--preset` must be the run's own (it fixes the network's head).
 """
 
 from __future__ import annotations

@@ -7,8 +7,9 @@
 
 Each variant replaces fields of the `--base` preset (`rl.hprl.agents.PPO_PRESETS`; `default`
 unless said) with a JSON object of `PPOSettings` fields (`default={}` is the base as shipped)
-and runs `hprl-ppo` on the task for each seed, as `karel search --method hprl-ppo --budget N --seed S` does (a run stops once its
-deterministic policy solves the suite's evaluation configurations). The table gives, per
+and runs `hprl-ppo` on the task for each seed, as `karel search --method hprl-ppo --budget N
+--seed S` does (a run stops once its deterministic policy solves the suite's evaluation
+configurations). The table gives, per
 variant, the seeds solved, the mean best evaluation return, the median macro steps to solve
 (over solved seeds) and the mean last evaluation return (the deterministic policy's return at
 the end of the run: below the best where the policy moved away from its best program). These
@@ -58,10 +59,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     variants = dict(args.variant or [("default", {})])
     shipped = agents.PPO_PRESETS["default"]
+    base = agents.PPO_PRESETS[args.base]
     rows, runs = [], []
     try:
         for name, fields in variants.items():
-            base = agents.PPO_PRESETS[args.base]
             agents.PPO_PRESETS["default"] = dataclasses.replace(base, **fields)
             outcomes = []
             for seed in parse_seeds(args.seeds):

@@ -24,21 +24,20 @@ Presets, each with its source:
   `default-v1` (below) with an unclipped value loss (`clip_range_vf` None). Why: in three of
   the four 2.5M grid cells of `default-v1` that stopped improving, the critic was broken: it
   predicted returns of 18 (FourCorners) to 10^11 (TopOff, Maze) where true returns lie in
-  [-1, 1]
-  (`benchmarks/hprl_policy_stats.py`). SB3's `clip_range_vf` clips the new value prediction to
-  within 0.2 of the old one and takes the squared error of the clipped prediction only, so a
-  critic that has drifted gets no gradient back; the actor's updates move the CNN that actor
-  and critic share, so the values (and the features, on TopOff and Maze to 10^8) drift
-  further; the advantages are then noise, and the policy's mean runs off to where tanh is
-  saturated, where every sample decodes to the same program. The authors' code (and
+  [-1, 1] (`benchmarks/hprl_policy_stats.py`). SB3's `clip_range_vf` clips the new value
+  prediction to within 0.2 of the old one and takes the squared error of the clipped
+  prediction only, so a critic that has drifted gets no gradient back; the actor's updates
+  move the CNN that actor and critic share, so the values (and the features, on TopOff and
+  Maze to 10^8) drift further; the advantages are then noise, and the policy's mean runs off
+  to where tanh is saturated, where every sample decodes to the same program. The authors' code (and
   pytorch-a2c-ppo-acktr, which it follows) takes the larger of the clipped and unclipped
   errors, which keeps that gradient; the unclipped loss keeps it too. On the stuck cells'
   seeds (`benchmarks/hprl_presets.py`; README): StairClimber seed 0 solves at 4,608 macro
   steps (`default-v1`: 12,288), Maze seed 0 at 5,632 (best 0.3 in 2.5M), FourCorners seed 1
   at 122,880 (0.75), TopOff seed 0 reaches 0.64 in 204,800 (0.51), Harvester seed 0 0.81
-  (0.03), CleanHouse seed 0 0.61 (0.28). A bounded mean
-  (`mean_bound`) was tried first and is kept as an option; with the unclipped loss it did not
-  help (FourCorners seed 1 stayed at 0.75 with it).
+  (0.03), CleanHouse seed 0 0.61 (0.28). A bounded mean (`mean_bound`) was tried first and
+  is kept as an option; with the unclipped loss it did not help (FourCorners seed 1 stayed at
+  0.75 with it).
 - `default-v1`: the first project default, tuned on StairClimber: lr 3e-3, 16 envs x
   32 steps, 10 epochs of 4 minibatches (128), clip 0.4, no entropy bonus, log-std initialised
   to -0.8, the rest as `hprl-code`. Why: the action is 64-d, so a sample's log-probability
