@@ -10,8 +10,8 @@ Presets, each with its source:
 
 - `hprl-code`: the authors' run scripts (SPEC §7): Adam lr 1e-5, eps 1e-5; 16 envs x 800
   steps; 3 epochs of 16 minibatches of 800 (SB3 draws its minibatches at random, not one env's
-  800 steps each); clip 0.2 with a clipped value loss (see below: SB3's is not quite the
-  authors'); value coef 0.5; grad norm 0.5; gamma
+  800 steps each); clip 0.2 with the authors' clipped value loss and rollout-wide advantage
+  normalisation (see below); value coef 0.5; grad norm 0.5; gamma
   0.99; GAE lambda 0.95; normalised advantages; entropy 0.05 (0.1 on OneStroke). SAC (the code's
   defaults in `pretrain/cfg_option_new_vae.py`; no script exists): initial temperature 0.1,
   actor (with the temperature) every 10 gradient steps, critic target every 20, 10^4 seed
@@ -63,10 +63,11 @@ A preset's values never change under its name once a grid cell has used it: an e
 cell's id hashes the preset's name, not its values (the cells of the first default were
 renamed to `default-v1` when `default` changed).
 
-SB3's clipped value loss: SB3 computes `(returns - clip(v, v_old - c, v_old + c))^2`, the
-authors' code `max((returns - v)^2, (returns - clip(...))^2)`. The `hprl-code` and
-`hprl-paper` presets use SB3's `clip_range_vf` 0.2, so they differ from the authors' code in
-that term (not yet replaced: it needs a PPO subclass with its own loss).
+The clipped value loss: SB3 computes `(returns - clip(v, v_old - c, v_old + c))^2`, the
+authors' code `0.5 * max((returns - v)^2, (returns - clip(...))^2)`, and normalises the
+advantages over the whole rollout where SB3 does it per minibatch. The `hprl-code` and
+`hprl-paper` presets take the authors' form (`loss="authors"`: `rl.hprl.authors_ppo`); the
+project's presets keep SB3's.
 
 SAC is `rl.hprl.delayed_sac.DelayedActorSAC`: SB3's SAC with the authors' delayed actor (and
 temperature) update, and with its target interval counted over the whole run (SB3's own
@@ -79,7 +80,7 @@ table give each its own (the table: actor and temperature 1e-4, critic 1e-5).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from gymnasium import spaces
@@ -178,6 +179,8 @@ class PPOSettings:
     batch_size: int = 800
     clip_range: float = 0.2
     clip_range_vf: float | None = 0.2
+    """SB3's value clip (None: unclipped); with `loss="authors"` the clip of the authors' max
+    form (None there: the policy's `clip_range`, as in their code)."""
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     gamma: float = 0.99
@@ -189,6 +192,9 @@ class PPOSettings:
     learn_log_std: bool = True
     """False: the log-std stays at `log_std_init` (the policy keeps exploring at that spread;
     the deterministic policy, which is what is scored, is the mean either way)."""
+    loss: Literal["sb3", "authors"] = "sb3"
+    """The PPO update: SB3's, or the authors' (value loss 0.5 * max of the unclipped and clipped
+    errors, advantages normalised over the rollout; `rl.hprl.authors_ppo`)."""
     mean_bound: float | None = None
     """None: the Gaussian's mean is the linear head's output (HPRL, SB3). A number b: the mean
     is b * tanh(head output), so it cannot drift to where tanh(sample) is saturated."""
@@ -218,8 +224,10 @@ class SACSettings:
 
 
 PPO_PRESETS: dict[str, PPOSettings] = {
-    "hprl-code": PPOSettings(learning_rate=1e-5),
-    "hprl-paper": PPOSettings(learning_rate=5e-5, ent_coef=0.1, ent_coef_one_stroke=0.1),
+    "hprl-code": PPOSettings(learning_rate=1e-5, loss="authors"),
+    "hprl-paper": PPOSettings(
+        learning_rate=5e-5, ent_coef=0.1, ent_coef_one_stroke=0.1, loss="authors"
+    ),
     "default-v1": PPOSettings(
         learning_rate=3e-3,
         n_steps=32,
@@ -289,18 +297,30 @@ def make_ppo(env: Any, settings: PPOSettings, *, recurrent: bool, seed: int, **k
         ent_coef=settings.ent_coef, vf_coef=settings.vf_coef,
         max_grad_norm=settings.max_grad_norm, seed=seed, device="cpu", verbose=0,
     )  # fmt: skip
+    algorithm = _algorithm(recurrent=recurrent, authors=settings.loss == "authors")
+    if recurrent:
+        policy_kwargs.update(lstm_hidden_size=64, n_lstm_layers=1, shared_lstm=True,
+                             enable_critic_lstm=False)  # fmt: skip
+        policy: Any = _bounded_recurrent_policy() if bounded else "CnnLstmPolicy"
+    else:
+        policy = BoundedMeanCnnPolicy if bounded else "CnnPolicy"
+    model = algorithm(policy, env, policy_kwargs=policy_kwargs, **common, **kwargs)
+    return _fix_log_std(model, settings)
+
+
+def _algorithm(*, recurrent: bool, authors: bool) -> type:
+    """The PPO class: SB3's or sb3-contrib's (imported on use), or their authors'-loss forms."""
+    if authors:
+        from rl.hprl.authors_ppo import AuthorsPPO, AuthorsRecurrentPPO
+
+        return AuthorsRecurrentPPO if recurrent else AuthorsPPO
     if recurrent:
         from sb3_contrib import RecurrentPPO
 
-        policy_kwargs.update(lstm_hidden_size=64, n_lstm_layers=1, shared_lstm=True,
-                             enable_critic_lstm=False)  # fmt: skip
-        policy = _bounded_recurrent_policy() if bounded else "CnnLstmPolicy"
-        model = RecurrentPPO(policy, env, policy_kwargs=policy_kwargs, **common, **kwargs)
-        return _fix_log_std(model, settings)
+        return RecurrentPPO
     from stable_baselines3 import PPO
 
-    policy = BoundedMeanCnnPolicy if bounded else "CnnPolicy"
-    return _fix_log_std(PPO(policy, env, policy_kwargs=policy_kwargs, **common, **kwargs), settings)
+    return PPO
 
 
 def _fix_log_std(model: Any, settings: PPOSettings) -> Any:
