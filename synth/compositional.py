@@ -27,7 +27,12 @@ programs). k is fixed or follows SHC's schedule (`schedule = llm-gs`). A neighbo
   uniformly or by credit (`program_choice`);
 - append a fresh random program (`p_append`; only below H programs);
 - delete one program (`p_delete`; only above one program);
-- swap two different programs (`p_swap`; only above one program).
+- swap two different programs (`p_swap`; only above one program);
+- duplicate one program, chosen uniformly: a copy goes right after it (`p_duplicate`, 0 by
+  default; only below H programs). Where each program has its own budget (`sequence`), a copy
+  carries on what the original did when the budget ran out: a wall follower that cleans half of
+  CleanHouse in 500 calls cleans all of it run five times, but the climb would have to find the
+  same program five times over by mutation.
 
 A move that does not apply to the current length gives its probability to mutate, and with one
 program and no other move applicable nothing but HC's own draws are made, so `chc` with
@@ -126,6 +131,12 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
         )
         p_delete: float = option(0.05, "probability of deleting a program", minimum=0, maximum=1)
         p_swap: float = option(0.05, "probability of swapping two programs", minimum=0, maximum=1)
+        p_duplicate: float = option(
+            0.0,
+            "probability of duplicating a program (the copy goes right after it)",
+            minimum=0,
+            maximum=1,
+        )
         compose: str = option(
             "always",
             "when append/delete/swap are drawn: always, or when-stuck (only in one more "
@@ -152,10 +163,11 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
         ):
             if value not in allowed:
                 raise KarelError(f"chc: {name} must be one of {', '.join(allowed)}, got {value!r}")
-        if config.p_append + config.p_delete + config.p_swap > 1:
+        moves = config.p_append + config.p_delete + config.p_swap + config.p_duplicate
+        if moves > 1:
             raise KarelError(
-                "chc: p_append + p_delete + p_swap must be at most 1 (the rest is mutation), got "
-                f"{config.p_append + config.p_delete + config.p_swap:g}"
+                "chc: p_append + p_delete + p_swap + p_duplicate must be at most 1 (the rest is "
+                f"mutation), got {moves:g}"
             )
         if config.restart_programs > config.horizon:
             raise KarelError(
@@ -271,6 +283,8 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
         moves = []
         if n < config.horizon and config.p_append > 0:
             moves.append(("append", config.p_append))
+        if n < config.horizon and config.p_duplicate > 0:
+            moves.append(("duplicate", config.p_duplicate))
         if n > 1:
             for name, probability in (("delete", config.p_delete), ("swap", config.p_swap)):
                 if probability > 0:
@@ -292,6 +306,9 @@ class CompositionalHillClimbing(ScheduledHillClimbing):
         n = len(parts)
         if move == "append":
             return (*parts, self._fresh_program())
+        if move == "duplicate":
+            index = int(sampler.uniform() * n)
+            return parts[: index + 1] + parts[index:]
         if move == "delete":
             index = int(sampler.uniform() * n)
             return parts[:index] + parts[index + 1 :]

@@ -166,7 +166,8 @@ def test_neighbour_moves_keep_programs_valid(
     seed: int, length: int, whole_limits: bool, credit: bool
 ) -> None:
     config = {
-        "p_append": 0.3, "p_delete": 0.2, "p_swap": 0.2, "whole_limits": whole_limits,
+        "p_append": 0.2, "p_delete": 0.2, "p_swap": 0.2, "p_duplicate": 0.1,
+        "whole_limits": whole_limits,
         "program_choice": "credit" if credit else "uniform",
     }  # fmt: skip
     chc = _strategy(config, suite="lelis" if whole_limits else "hprl", seed=seed)
@@ -212,6 +213,45 @@ def test_each_move_changes_the_sequence_as_it_says() -> None:
             kinds.add("mutate")
             assert sum(x != y for x, y in zip(candidate, (a, b, c), strict=True)) <= 1
     assert {"append", "delete", "swap", "mutate"} <= kinds
+
+
+def test_duplicate_puts_a_copy_right_after_the_original() -> None:
+    a, b, c = (parse(f"DEF run m( {word} m)") for word in ("move", "putMarker", "turnLeft"))
+    chc = _strategy({"p_append": 0, "p_delete": 0, "p_swap": 0, "p_duplicate": 0.5})
+    chc.start()
+    chc._climb_from((a, b, c))
+    copies = set()
+    for _ in range(200):
+        candidate = chc._try_move()
+        assert candidate is not None
+        if len(candidate) == 4:
+            assert candidate in ((a, a, b, c), (a, b, b, c), (a, b, c, c))
+            copies.add(candidate)
+    assert len(copies) == 3  # each program is the one copied, sometimes
+    chc._climb_from((a, b, c, a, b))
+    assert all(len(chc._try_move() or ()) == 5 for _ in range(100))  # at the horizon: mutate
+
+
+# A right-hand wall follower: 0.43 of HPRL's CleanHouse in one program's 500 calls; two copies
+# run one after the other clean 0.68, three 0.94, four the whole house.
+WALL_FOLLOWER = (
+    "DEF run m( REPEAT R=19 r( REPEAT R=19 r( pickMarker IFELSE c( rightIsClear c) i( turnRight "
+    "move i) ELSE e( IFELSE c( frontIsClear c) i( move i) ELSE e( turnLeft e) e) r) r) m)"
+)
+
+
+def test_duplicating_a_wall_follower_cleans_the_whole_house() -> None:
+    score = Evaluator("CleanHouse", "hprl")
+    problem = score.search_problem()
+    config = {"initial_program": WALL_FOLLOWER, "k": 40, "p_duplicate": 0.25}
+    result = run_search(RunSpec("chc", problem, 2000, 0, config), score, progress=False)
+    assert result.solved, result.best_return
+    assert isinstance(result.best_program, ComposedProgram)
+    assert evaluate(result.best_program, "CleanHouse", "hprl").mean_return == 1.0
+    without = run_search(
+        RunSpec("chc", problem, 2000, 0, {**config, "p_duplicate": 0.0}), score, progress=False
+    )
+    assert not without.solved  # the same climb without the move stays below a clean house
 
 
 def test_credit_is_the_program_after_which_the_return_stopped_rising() -> None:
