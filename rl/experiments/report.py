@@ -11,6 +11,7 @@ from __future__ import annotations
 import base64
 import html
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -277,7 +278,7 @@ def _search_detail(
         "the program on every start state of the suite, a macro step runs one program once), "
         "so methods with different budget units meet on one axis."
     )
-    stem = f"{experiment.name}-{entry.label}-{suite}-{budget}".replace(" ", "_").lower()
+    stem = _file_stem(f"{experiment.name}-{entry.label}-{suite}-{budget}")
     title = f"{label}, {suite} suite"
     _figure(doc, out, f"{stem}-curves.png", figures.learning_curves, chosen, title)
     if entry.method in ("hc", "shc", "chc"):
@@ -294,6 +295,12 @@ def _search_detail(
                 "The distribution of evaluations to solve needs the per-seed runs; the store "
                 "holds only imported summaries for this grid, so that figure is missing."
             )
+
+
+def _file_stem(text: str) -> str:
+    """A figure's file name from its experiment and entry: lower case, and every run of
+    characters other than letters, digits, '.' and '-' one '_' (labels hold '+', ',', spaces)."""
+    return re.sub(r"[^a-z0-9.-]+", "_", text.lower()).strip("_")
 
 
 def _figure(
@@ -347,7 +354,7 @@ def _vae_section(doc: _Doc, experiment: Experiment, entries: list[Group], out: P
                     [[str(e), f"{100 * v:.2f}%", _num(100 * execution[e], 2) + "%"
                       if e in execution else "–"] for e, v in curve["points"]],
                 )  # fmt: skip
-        stem = f"{experiment.name}-{model.label}".replace(" ", "_").lower()
+        stem = _file_stem(f"{experiment.name}-{model.label}")
         path = out / FIGURES_DIR / f"{stem}-epochs.png"
         caption = figures.vae_by_epoch(chosen, path, f"{model.label}: reconstruction per epoch")
         if caption:
