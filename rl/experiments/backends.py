@@ -1,7 +1,8 @@
 """Running an experiment's missing cells: a local process pool, or Ray tasks on a cluster.
 
 Both backends call `rl.experiments.cells.run_cell` once per cell and hand each finished record
-to the store's index in this (the driving) process, with a progress bar over cells. Cells are
+to the store's index in this (the driving) process, with a progress bar over cells. A cell
+that requires others (a VIPER cell its teacher's) starts only once they are done. Cells are
 independent and idempotent (a done cell is returned, an interrupted one resumes from its
 checkpoint), so Ray may retry a cell whose worker was lost.
 """
@@ -45,6 +46,61 @@ class RunSummary:
     failed: list[tuple[str, str]]
 
 
+class _Releases:
+    """Hands out the cells of a run in their order, each once the cells it requires are done.
+
+    A cell whose required cell failed, or is neither done nor part of this run, is given back
+    with the reason it cannot run."""
+
+    def __init__(self, store: Store, cells: Sequence[Cell]) -> None:
+        self.store = store
+        self.waiting = list(cells)
+        self.in_run = {cell.id for cell in cells}
+        self.failed: set[str] = set()
+
+    def finished(self, cell: Cell, ok: bool) -> None:
+        self.in_run.discard(cell.id)
+        if not ok:
+            self.failed.add(cell.id)
+
+    def never_released(self) -> list[tuple[str, str]]:
+        """(id, reason) of the cells still waiting once nothing runs (none, unless the cells
+        require one another in a cycle)."""
+        return [(cell.id, "the cells it requires never ran") for cell in self.waiting]
+
+    def release(self) -> tuple[list[Cell], list[tuple[str, str]]]:
+        """(cells that may start now, (id, reason) of the cells that never can)."""
+        ready: list[Cell] = []
+        blocked: list[tuple[str, str]] = []
+        still: list[Cell] = []
+        for cell in self.waiting:
+            reason = None
+            waits = False
+            for required in cell.requires:
+                if self.store.read_done(required) is not None:
+                    continue
+                if required in self.failed:
+                    reason = f"the cell it requires, {required}, failed"
+                elif required in self.in_run:
+                    waits = True
+                    continue
+                else:
+                    reason = (
+                        f"it requires cell {required}, which is not done and not part of this "
+                        "run (run that cell's entry first, or drop --only/--task)"
+                    )
+                break
+            if reason is not None:
+                blocked.append((cell.id, reason))
+                self.finished(cell, ok=False)
+            elif waits:
+                still.append(cell)
+            else:
+                ready.append(cell)
+        self.waiting = still
+        return ready, blocked
+
+
 def _bar(total: int, options: RunOptions) -> tqdm:
     return tqdm(
         total=total, unit="cell", desc="cells", disable=not options.progress, file=sys.stderr
@@ -59,21 +115,32 @@ def _run_local(
     bar = _bar(len(cells), options)
     # On Ctrl-C or SIGTERM each running cell saves its checkpoint and queued ones never start
     # (karel_lang.workers).
+    releases = _Releases(store, cells)
     try:
         with worker_pool(min(workers, len(cells))) as pool:
-            pending: dict[Future, Cell] = {
-                pool.submit(run_cell, str(store.root), cell.to_json(), "local"): cell
-                for cell in cells
-            }
+            pending: dict[Future, Cell] = {}
+
+            def submit() -> None:
+                ready, blocked = releases.release()
+                failed.extend(blocked)
+                bar.update(len(blocked))
+                for cell in ready:
+                    pending[pool.submit(run_cell, str(store.root), cell.to_json(), "local")] = cell
+
+            submit()
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for future in finished:
                     cell = pending.pop(future)
                     try:
                         on_done(future.result())
+                        releases.finished(cell, ok=True)
                     except Exception as error:  # one bad cell does not stop the others
                         failed.append((cell.id, f"{type(error).__name__}: {error}"))
+                        releases.finished(cell, ok=False)
                     bar.update(1)
+                submit()
+            failed.extend(releases.never_released())
     finally:
         bar.close()
     return failed
@@ -103,19 +170,33 @@ def _run_ray(
             )
     task = ray.remote(num_cpus=1, max_retries=options.retries, retry_exceptions=False)(run_cell)
     root = str(store.root.resolve())
-    pending = {task.remote(root, cell.to_json(), "ray"): cell for cell in cells}
+    releases = _Releases(store, cells)
+    pending: dict[Any, Cell] = {}
     failed: list[tuple[str, str]] = []
     bar = _bar(len(cells), options)
+
+    def submit() -> None:
+        ready, blocked = releases.release()
+        failed.extend(blocked)
+        bar.update(len(blocked))
+        for cell in ready:
+            pending[task.remote(root, cell.to_json(), "ray")] = cell
+
     try:
+        submit()
         while pending:
             finished, _ = ray.wait(list(pending), num_returns=1)
             for ref in finished:
                 cell = pending.pop(ref)
                 try:
                     on_done(ray.get(ref))
+                    releases.finished(cell, ok=True)
                 except Exception as error:
                     failed.append((cell.id, f"{type(error).__name__}: {error}"))
+                    releases.finished(cell, ok=False)
                 bar.update(1)
+            submit()
+        failed.extend(releases.never_released())
     except KeyboardInterrupt:
         for ref in pending:
             ray.cancel(ref)

@@ -70,13 +70,14 @@ def _run_search(cell: Cell, directory: Path) -> tuple[dict[str, Any], dict[str, 
     result_path = run_dir / RESULT_FILE
     if not result_path.exists():  # else: it ended but was killed before done.json
         evaluator = Evaluator(params["task"], params["suite"])
+        config = dict(params["config"])
+        teacher = config.get("teacher")
+        if teacher and not Path(teacher).is_absolute():  # an experiment's teacher cell
+            config["teacher"] = str(directory.parent.parent / teacher)
         spec = RunSpec(
-            params["method"],
-            evaluator.search_problem(),
-            params["budget"],
-            params["seed"],
-            params["config"],
-        )
+            params["method"], evaluator.search_problem(), params["budget"], params["seed"],
+            config,
+        )  # fmt: skip
         resume = (run_dir / CHECKPOINT_FILE).exists()
         run_search(spec, evaluator, out_dir=run_dir, resume=resume, progress=False)
     result = json.loads(result_path.read_text(encoding="utf-8"))

@@ -21,6 +21,11 @@ Search experiment (`kind = "search"`, the default)::
     config = {}                   # the strategy's Config fields
     compare = ["carvalho2024-hc"] # rows of the published-numbers file shown beside it
 
+A `viper` entry may name `teacher = "LABEL"`, a `drl` entry of the same file: each of its cells
+then distils the best policy of that entry's cell of the same suite, task and seed (it runs
+first; the cell's config gets `teacher`, the store-relative folder of that run), instead of
+training a teacher of its own.
+
 VAE experiment (`kind = "vae"`): `data`, `seeds`, and `[[models]]` entries with `label`,
 `latents`, `epochs`, optional `train_programs`, `validation_programs`, `tie_latent` (the
 compression layer and the executor's GRU sized like the latent, as in HPRL's code), `preset`
@@ -74,6 +79,8 @@ class Cell:
     kind: str  # "search" or "vae"
     params: dict[str, Any]
     label: str  # the method's label in its experiment
+    requires: tuple[str, ...] = ()
+    """Ids of the cells that must be done before this one starts (a VIPER cell's teacher)."""
 
     @property
     def id(self) -> str:
@@ -84,11 +91,25 @@ class Cell:
         return int(self.params["seed"])
 
     def to_json(self) -> dict[str, Any]:
-        return {"kind": self.kind, "params": self.params, "label": self.label, "id": self.id}
+        data = {"kind": self.kind, "params": self.params, "label": self.label, "id": self.id}
+        if self.requires:  # (absent otherwise, as in the cells made before it existed)
+            data["requires"] = list(self.requires)
+        return data
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> Cell:
-        return cls(str(data["kind"]), dict(data["params"]), str(data.get("label", "")))
+        return cls(
+            str(data["kind"]), dict(data["params"]), str(data.get("label", "")),
+            tuple(str(r) for r in data.get("requires", ())),
+        )  # fmt: skip
+
+
+def _search_params(entry: MethodEntry, suite: str, task: str, budget: int, seed: int) -> dict:
+    """What defines one search cell (hashed into its id)."""
+    return {
+        "method": entry.method, "suite": suite, "task": task, "budget": budget, "seed": seed,
+        "config": entry.config,
+    }  # fmt: skip
 
 
 def _canonical(value: Any) -> str:
@@ -123,6 +144,9 @@ class MethodEntry:
     suites: tuple[str, ...]
     tasks: tuple[str, ...]  # empty: every task of each suite
     compare: tuple[str, ...]
+    teacher: str | None = None
+    """viper: the label of the drl entry whose cell of the same suite, task and seed trained
+    this cell's teacher (that cell runs first; its best policy is distilled)."""
 
 
 @dataclass(frozen=True)
@@ -192,6 +216,11 @@ class Experiment:
     notes: tuple[str, ...] = field(default=())
     order: int = 0  # where the report puts it (ascending, then by name)
 
+    def _teacher_cell(self, label: str, suite: str, task: str, seed: int) -> Cell:
+        """The cell of entry `label` at this suite, task and seed (checked when parsed)."""
+        entry = next(e for e in self.methods if e.label == label)
+        return Cell("search", _search_params(entry, suite, task, entry.budgets[0], seed), label)
+
     def cells(self) -> Iterator[Cell]:
         """Every cell of the grid, in file order (method, suite, task, budget, seed)."""
         from rl.tasks import task_names
@@ -202,15 +231,17 @@ class Experiment:
                 for task in tasks:
                     for budget in entry.budgets:
                         for seed in entry.seeds:
-                            params = {
-                                "method": entry.method,
-                                "suite": suite,
-                                "task": task,
-                                "budget": budget,
-                                "seed": seed,
-                                "config": entry.config,
-                            }
-                            yield Cell("search", params, entry.label)
+                            params = _search_params(entry, suite, task, budget, seed)
+                            if entry.teacher is None:
+                                yield Cell("search", params, entry.label)
+                                continue
+                            teacher = self._teacher_cell(entry.teacher, suite, task, seed)
+                            # The path is relative to the store: cells.py resolves it there.
+                            config = {**entry.config, "teacher": f"cells/{teacher.id}/run"}
+                            yield Cell(
+                                "search", {**params, "config": config}, entry.label,
+                                requires=(teacher.id,),
+                            )  # fmt: skip
         for model in self.models:
             for latent in model.latents:
                 for seed in model.seeds:
@@ -311,7 +342,7 @@ class _Reader:
 _TOP_KEYS = {"name", "title", "description", "kind", "seeds", "suites", "tasks", "checkpoints"}
 _TOP_KEYS |= {"methods", "models", "data", "notes", "order"}
 _METHOD_KEYS = {"label", "method", "budget", "budgets", "config", "seeds", "suites", "tasks"}
-_METHOD_KEYS |= {"compare"}
+_METHOD_KEYS |= {"compare", "teacher"}
 _MODEL_KEYS = {"label", "latents", "epochs", "train_programs", "validation_programs"}
 _MODEL_KEYS |= {"tie_latent", "seeds", "compare", "preset"}
 _RECONSTRUCTION_KEYS = {"label", "model", "method", "lengths", "targets", "budget", "reward"}
@@ -341,6 +372,7 @@ def _method(where: str, table: Any, defaults: dict[str, Any]) -> MethodEntry:
             if task not in names:
                 raise read.fail("tasks", f"{task!r} is not a task of the {suite} suite")
     config = read.get("config", dict, {})
+    teacher = _teacher_label(read, method, config)
     try:  # checked now, as a run would check it, so a typo fails before any cell runs
         validate_config(strategy.Config(**config))
     except TypeError as error:
@@ -357,7 +389,53 @@ def _method(where: str, table: Any, defaults: dict[str, Any]) -> MethodEntry:
         suites=suites,
         tasks=tasks,
         compare=read.strings("compare"),
+        teacher=teacher,
     )
+
+
+def _teacher_label(read: _Reader, method: str, config: dict[str, Any]) -> str | None:
+    """The entry's `teacher` (a label; checked against the other entries by `_check_teachers`)."""
+    label = read.get("teacher", str, None)
+    if label is None:
+        return None
+    if method != "viper":
+        raise read.fail("teacher", f"only viper entries have a teacher, not {method}")
+    if config.get("teacher"):
+        raise read.fail("teacher", "give the teacher entry or config.teacher, not both")
+    return label
+
+
+def _check_teachers(where: str, methods: tuple[MethodEntry, ...]) -> None:
+    """Every `teacher` names a drl entry of one budget that runs each of its cells' suite,
+    task and seed."""
+    from rl.tasks import task_names
+
+    by_label = {entry.label: entry for entry in methods}
+    for i, entry in enumerate(methods):
+        if entry.teacher is None:
+            continue
+        at = f"{where}: methods[{i}]: teacher"
+        teacher = by_label.get(entry.teacher)
+        if teacher is None:
+            raise KarelError(
+                f"{at}: no entry is labelled {entry.teacher!r} (labels: {', '.join(by_label)})"
+            )
+        if teacher.method != "drl":
+            raise KarelError(f"{at}: {entry.teacher!r} is a {teacher.method} entry, not drl")
+        if len(teacher.budgets) != 1:
+            raise KarelError(f"{at}: {entry.teacher!r} has several budgets; give it one")
+        for suite in entry.suites:
+            if suite not in teacher.suites:
+                raise KarelError(f"{at}: {entry.teacher!r} does not run the {suite} suite")
+            tasks = teacher.tasks or tuple(task_names(suite))
+            missing = [t for t in entry.tasks or task_names(suite) if t not in tasks]
+            if missing:
+                raise KarelError(f"{at}: {entry.teacher!r} does not run {', '.join(missing)}")
+        seeds = [seed for seed in entry.seeds if seed not in teacher.seeds]
+        if seeds:
+            raise KarelError(
+                f"{at}: {entry.teacher!r} does not run seed(s) {', '.join(map(str, seeds))}"
+            )
 
 
 def _model(where: str, table: Any, defaults: dict[str, Any]) -> VaeEntry:
@@ -454,6 +532,7 @@ def parse_experiment(text: str, where: str = "<experiment>") -> Experiment:
         )
         if not methods:
             raise read.fail("methods", "list at least one [[methods]] entry")
+        _check_teachers(where, methods)
         if "models" in data:
             raise read.fail("models", '[[models]] belongs to kind = "vae" experiments')
     elif kind == "vae":

@@ -1,0 +1,131 @@
+"""A VIPER entry whose teacher is a DRL entry's cell: the cells it makes, the order they run
+in, the same result as a VIPER run that trains that teacher itself, and the errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("sklearn")
+
+from karel_lang.errors import KarelError
+from rl.evaluate import Evaluator
+from rl.experiments import RunOptions, Store, parse_experiment
+from rl.experiments.backends import _Releases, run_cells
+from rl.experiments.spec import Cell
+from synth.runner import RunSpec, run_search
+
+# One small DRL teacher (4,096 steps) and one VIPER iteration of 2,048 steps from it.
+_DAGGER = "rollout_steps = 2048, rollout_envs = 16, max_samples = 2000"
+TEACHERS = f"""
+name = "teachers"
+seeds = [1]
+suites = ["hprl"]
+tasks = ["Harvester"]
+
+[[methods]]
+label = "VIPER"
+method = "viper"
+budget = 2048
+teacher = "DRL"
+config = {{ agent_preset = "fast", {_DAGGER} }}
+
+[[methods]]
+label = "DRL"
+method = "drl"
+budget = 4096
+config = {{ agent_preset = "fast", eval_every = 4096 }}
+"""
+
+
+def test_a_viper_cell_requires_its_teachers_cell_and_names_its_run_folder() -> None:
+    viper, drl = parse_experiment(TEACHERS).cells()
+    assert drl.params["method"] == "drl" and not drl.requires
+    assert viper.requires == (drl.id,)
+    assert viper.params["config"]["teacher"] == f"cells/{drl.id}/run"
+    assert Cell.from_json(viper.to_json()) == viper
+    assert "requires" not in drl.to_json()  # ids and files of plain cells stay as they were
+
+
+def test_the_teacher_runs_first_and_viper_distils_it_as_if_it_had_trained_it(tmp_path) -> None:
+    experiment = parse_experiment(TEACHERS)
+    viper, drl = experiment.cells()  # VIPER comes first in the file: it must wait
+    store = Store(tmp_path / "store")
+    summary = run_cells(store, [viper, drl], RunOptions(workers=2, progress=False))
+    assert summary.failed == [] and summary.ran == 2
+    distilled = json.loads((store.cell_dir(viper.id) / "run" / "result.json").read_text())
+    assert distilled["report"]["teacher"]["source"] == str(store.cell_dir(drl.id) / "run")
+
+    # The same seed trains the same teacher inside a VIPER run: the same program comes out.
+    score = Evaluator("Harvester", "hprl")
+    config = {
+        "agent_preset": "fast", "eval_every": 4096, "teacher_steps": 4096,
+        "rollout_steps": 2048, "rollout_envs": 16, "max_samples": 2000,
+    }  # fmt: skip
+    spec = RunSpec("viper", score.search_problem(), 4096 + 2048, 1, config)
+    run_search(spec, score, out_dir=tmp_path / "alone", progress=False)
+    alone = json.loads((tmp_path / "alone" / "result.json").read_text())
+    assert distilled["best_program"] == alone["best_program"]
+    assert distilled["best_return"] == alone["best_return"]
+    # (each iteration's env steps count the teacher's training only where it was trained)
+    for reused, trained in zip(
+        distilled["report"]["iterations"], alone["report"]["iterations"], strict=True
+    ):
+        assert trained.pop("env_steps") == reused.pop("env_steps") + 4096
+        assert reused == trained
+
+
+def test_a_viper_cell_whose_teacher_is_not_in_the_run_says_so(tmp_path) -> None:
+    viper, _ = parse_experiment(TEACHERS).cells()
+    summary = run_cells(Store(tmp_path / "store"), [viper], RunOptions(workers=1, progress=False))
+    assert summary.ran == 0
+    [(cell_id, reason)] = summary.failed
+    assert cell_id == viper.id and "not part of this run" in reason
+
+
+class _Done:
+    def __init__(self, done: set[str]) -> None:
+        self.done = done
+
+    def read_done(self, cell_id: str) -> dict | None:
+        return {} if cell_id in self.done else None
+
+
+def test_releases_wait_for_required_cells_and_give_up_on_failed_ones() -> None:
+    def cell(name: str, *requires: str) -> Cell:
+        params = {"method": name, "suite": "hprl", "task": "Maze", "budget": 1, "seed": 0}
+        return Cell("search", {**params, "config": {}}, name, requires)
+
+    a = cell("a")
+    b, c, d = cell("b", a.id), cell("c", "id-done"), cell("d", "id-gone")
+    releases = _Releases(_Done({"id-done"}), [b, a, c, d])  # type: ignore[arg-type]
+    ready, blocked = releases.release()
+    assert ready == [a, c]  # b waits for a; d requires a cell neither done nor in the run
+    assert [cell_id for cell_id, _ in blocked] == [d.id]
+    assert releases.release() == ([], [])  # a still running: b still waits
+    releases.finished(a, ok=False)
+    ready, blocked = releases.release()
+    assert ready == [] and blocked == [(b.id, f"the cell it requires, {a.id}, failed")]
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (('teacher = "DRL"', 'teacher = "DQN"'), "no entry is labelled 'DQN'"),
+        (('method = "drl"', 'method = "drl-abs"'), "is a drl-abs entry, not drl"),
+        (("budget = 4096", "budgets = [4096, 8192]"), "several budgets"),
+        (('method = "viper"', 'method = "drl"'), "only viper entries have a teacher"),
+        (("max_samples = 2000", 'max_samples = 2000, teacher = "x"'), "not both"),
+    ],
+)
+def test_bad_teachers_say_what_is_wrong(change, message) -> None:
+    with pytest.raises(KarelError, match=message):
+        parse_experiment(TEACHERS.replace(*change), "teachers.toml")
+
+
+def test_a_teacher_entry_must_run_the_seeds_of_its_viper_cells() -> None:
+    text = TEACHERS.replace("budget = 2048\n", "budget = 2048\nseeds = [1, 2]\n")
+    with pytest.raises(KarelError, match=r"does not run seed\(s\) 2"):
+        parse_experiment(text, "teachers.toml")
