@@ -14,6 +14,7 @@ import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 from tqdm import tqdm
@@ -47,31 +48,47 @@ class RunSummary:
 
 
 class _Releases:
-    """Hands out the cells of a run in their order, each once the cells it requires are done.
+    """Hands out the cells of a run in their order, each once the cells it requires are done,
+    and keeps the run's failures and progress bar.
 
-    A cell whose required cell failed, or is neither done nor part of this run, is given back
-    with the reason it cannot run."""
+    A cell whose required cell failed, or is neither done nor part of this run, is not handed
+    out: it goes into `failed` with the reason it cannot run."""
 
-    def __init__(self, store: Store, cells: Sequence[Cell]) -> None:
+    def __init__(
+        self, store: Store, cells: Sequence[Cell], failed: list[tuple[str, str]], bar: tqdm
+    ) -> None:
         self.store = store
         self.waiting = list(cells)
         self.in_run = {cell.id for cell in cells}
-        self.failed: set[str] = set()
+        self.broken: set[str] = set()
+        self.failed = failed
+        self.bar = bar
 
-    def finished(self, cell: Cell, ok: bool) -> None:
+    def settle(
+        self, cell: Cell, record: Callable[[], Any], on_done: Callable[[dict], None]
+    ) -> None:
+        """Hand a finished cell's record (`record()` raises if the cell failed) to `on_done`."""
+        try:
+            on_done(record())
+        except Exception as error:  # one bad cell does not stop the others
+            self._fail(cell.id, f"{type(error).__name__}: {error}")
         self.in_run.discard(cell.id)
-        if not ok:
-            self.failed.add(cell.id)
+        self.bar.update(1)
 
-    def never_released(self) -> list[tuple[str, str]]:
-        """(id, reason) of the cells still waiting once nothing runs (none, unless the cells
-        require one another in a cycle)."""
-        return [(cell.id, "the cells it requires never ran") for cell in self.waiting]
+    def _fail(self, cell_id: str, reason: str) -> None:
+        self.failed.append((cell_id, reason))
+        self.broken.add(cell_id)
 
-    def release(self) -> tuple[list[Cell], list[tuple[str, str]]]:
-        """(cells that may start now, (id, reason) of the cells that never can)."""
+    def close(self) -> None:
+        """Once nothing runs: the cells still waiting fail (none do, unless the cells require
+        one another in a cycle)."""
+        for cell in self.waiting:
+            self._fail(cell.id, "the cells it requires never ran")
+        self.waiting = []
+
+    def release(self) -> list[Cell]:
+        """The cells that may start now (those that never can go into `failed`)."""
         ready: list[Cell] = []
-        blocked: list[tuple[str, str]] = []
         still: list[Cell] = []
         for cell in self.waiting:
             reason = None
@@ -79,7 +96,7 @@ class _Releases:
             for required in cell.requires:
                 if self.store.read_done(required) is not None:
                     continue
-                if required in self.failed:
+                if required in self.broken:
                     reason = f"the cell it requires, {required}, failed"
                 elif required in self.in_run:
                     waits = True
@@ -91,14 +108,15 @@ class _Releases:
                     )
                 break
             if reason is not None:
-                blocked.append((cell.id, reason))
-                self.finished(cell, ok=False)
+                self._fail(cell.id, reason)
+                self.in_run.discard(cell.id)
+                self.bar.update(1)
             elif waits:
                 still.append(cell)
             else:
                 ready.append(cell)
         self.waiting = still
-        return ready, blocked
+        return ready
 
 
 def _bar(total: int, options: RunOptions) -> tqdm:
@@ -115,32 +133,22 @@ def _run_local(
     bar = _bar(len(cells), options)
     # On Ctrl-C or SIGTERM each running cell saves its checkpoint and queued ones never start
     # (karel_lang.workers).
-    releases = _Releases(store, cells)
+    releases = _Releases(store, cells, failed, bar)
     try:
         with worker_pool(min(workers, len(cells))) as pool:
             pending: dict[Future, Cell] = {}
 
             def submit() -> None:
-                ready, blocked = releases.release()
-                failed.extend(blocked)
-                bar.update(len(blocked))
-                for cell in ready:
+                for cell in releases.release():
                     pending[pool.submit(run_cell, str(store.root), cell.to_json(), "local")] = cell
 
             submit()
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for future in finished:
-                    cell = pending.pop(future)
-                    try:
-                        on_done(future.result())
-                        releases.finished(cell, ok=True)
-                    except Exception as error:  # one bad cell does not stop the others
-                        failed.append((cell.id, f"{type(error).__name__}: {error}"))
-                        releases.finished(cell, ok=False)
-                    bar.update(1)
+                    releases.settle(pending.pop(future), future.result, on_done)
                 submit()
-            failed.extend(releases.never_released())
+            releases.close()
     finally:
         bar.close()
     return failed
@@ -170,16 +178,13 @@ def _run_ray(
             )
     task = ray.remote(num_cpus=1, max_retries=options.retries, retry_exceptions=False)(run_cell)
     root = str(store.root.resolve())
-    releases = _Releases(store, cells)
     pending: dict[Any, Cell] = {}
     failed: list[tuple[str, str]] = []
     bar = _bar(len(cells), options)
+    releases = _Releases(store, cells, failed, bar)
 
     def submit() -> None:
-        ready, blocked = releases.release()
-        failed.extend(blocked)
-        bar.update(len(blocked))
-        for cell in ready:
+        for cell in releases.release():
             pending[task.remote(root, cell.to_json(), "ray")] = cell
 
     try:
@@ -187,16 +192,9 @@ def _run_ray(
         while pending:
             finished, _ = ray.wait(list(pending), num_returns=1)
             for ref in finished:
-                cell = pending.pop(ref)
-                try:
-                    on_done(ray.get(ref))
-                    releases.finished(cell, ok=True)
-                except Exception as error:
-                    failed.append((cell.id, f"{type(error).__name__}: {error}"))
-                    releases.finished(cell, ok=False)
-                bar.update(1)
+                releases.settle(pending.pop(ref), partial(ray.get, ref), on_done)
             submit()
-        failed.extend(releases.never_released())
+        releases.close()
     except KeyboardInterrupt:
         for ref in pending:
             ray.cancel(ref)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from tqdm import tqdm
 
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("sklearn")
@@ -100,14 +101,21 @@ def test_releases_wait_for_required_cells_and_give_up_on_failed_ones() -> None:
 
     a = cell("a")
     b, c, d = cell("b", a.id), cell("c", "id-done"), cell("d", "id-gone")
-    releases = _Releases(_Done({"id-done"}), [b, a, c, d])  # type: ignore[arg-type]
-    ready, blocked = releases.release()
+    failed: list[tuple[str, str]] = []
+    bar = tqdm(disable=True)
+    releases = _Releases(_Done({"id-done"}), [b, a, c, d], failed, bar)  # type: ignore[arg-type]
+    ready = releases.release()
     assert ready == [a, c]  # b waits for a; d requires a cell neither done nor in the run
-    assert [cell_id for cell_id, _ in blocked] == [d.id]
-    assert releases.release() == ([], [])  # a still running: b still waits
-    releases.finished(a, ok=False)
-    ready, blocked = releases.release()
-    assert ready == [] and blocked == [(b.id, f"the cell it requires, {a.id}, failed")]
+    assert [cell_id for cell_id, _ in failed] == [d.id]
+    assert releases.release() == [] and len(failed) == 1  # a still running: b still waits
+
+    def crash() -> dict:
+        raise RuntimeError("worker lost")
+
+    releases.settle(a, crash, lambda record: None)
+    assert failed[-1] == (a.id, "RuntimeError: worker lost")
+    assert releases.release() == []
+    assert failed[-1] == (b.id, f"the cell it requires, {a.id}, failed")
 
 
 @pytest.mark.parametrize(
