@@ -71,11 +71,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     summary = run_cells(store, cells, options)
+    for cell_id, message in summary.busy:
+        print(f"karel experiment run: cell {cell_id} skipped: {message}", file=sys.stderr)
     for cell_id, message in summary.failed:
         print(f"karel experiment run: cell {cell_id} failed: {message}", file=sys.stderr)
     if summary.failed:
         raise KarelError(f"{len(summary.failed)} of {todo} cells failed (listed above)")
-    print(f"{experiment.name}: {summary.ran} cells ran; all {len(cells)} done", file=sys.stderr)
+    if summary.busy:
+        print(
+            f"{experiment.name}: {summary.ran} cells ran; {len(summary.busy)} left to the other "
+            "run (listed above; run again once it ends to check)",
+            file=sys.stderr,
+        )
+    else:
+        print(f"{experiment.name}: {summary.ran} cells ran; all {len(cells)} done",
+              file=sys.stderr)  # fmt: skip
     return EXIT_OK
 
 

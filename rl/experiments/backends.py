@@ -2,7 +2,9 @@
 
 Both backends call `rl.experiments.cells.run_cell` once per cell and hand each finished record
 to the store's index in this (the driving) process, with a progress bar over cells. A cell
-that requires others (a VIPER cell its teacher's) starts only once they are done. Cells are
+that requires others (a VIPER cell its teacher's) starts only once they are done. A cell that
+another run into the same store is running (`rl.experiments.store.hold_cell`) is skipped, with
+the cells that require it, and reported as such, not as failed. Cells are
 independent and idempotent (a done cell is returned, an interrupted one resumes from its
 checkpoint), so Ray may retry a cell whose worker was lost.
 """
@@ -13,7 +15,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
 
@@ -23,7 +25,7 @@ from karel_lang.errors import KarelError
 from karel_lang.workers import worker_pool
 from rl.experiments.cells import run_cell
 from rl.experiments.spec import Cell
-from rl.experiments.store import Store
+from rl.experiments.store import CellBusy, Store
 
 __all__ = ["BACKENDS", "RunOptions", "run_cells"]
 
@@ -45,23 +47,26 @@ class RunOptions:
 class RunSummary:
     ran: int
     failed: list[tuple[str, str]]
+    busy: list[tuple[str, str]] = field(default_factory=list)
+    """Cells left to another run: (cell id, why)."""
 
 
 class _Releases:
     """Hands out the cells of a run in their order, each once the cells it requires are done,
-    and keeps the run's failures and progress bar.
+    and keeps the run's failures, the cells left to another run, and the progress bar.
 
     A cell whose required cell failed, or is neither done nor part of this run, is not handed
-    out: it goes into `failed` with the reason it cannot run."""
+    out: it goes into `failed` with the reason it cannot run. One whose required cell another
+    run holds goes into `busy`, as that cell does."""
 
-    def __init__(
-        self, store: Store, cells: Sequence[Cell], failed: list[tuple[str, str]], bar: tqdm
-    ) -> None:
+    def __init__(self, store: Store, cells: Sequence[Cell], bar: tqdm) -> None:
         self.store = store
         self.waiting = list(cells)
         self.in_run = {cell.id for cell in cells}
         self.broken: set[str] = set()
-        self.failed = failed
+        self.failed: list[tuple[str, str]] = []
+        self.busy: list[tuple[str, str]] = []
+        self.elsewhere: set[str] = set()
         self.bar = bar
 
     def settle(
@@ -70,6 +75,8 @@ class _Releases:
         """Hand a finished cell's record (`record()` raises if the cell failed) to `on_done`."""
         try:
             on_done(record())
+        except CellBusy:
+            self._leave(cell.id, "another run is running it")
         except Exception as error:  # one bad cell does not stop the others
             self._fail(cell.id, f"{type(error).__name__}: {error}")
         self.in_run.discard(cell.id)
@@ -79,6 +86,10 @@ class _Releases:
         self.failed.append((cell_id, reason))
         self.broken.add(cell_id)
 
+    def _leave(self, cell_id: str, reason: str) -> None:
+        self.busy.append((cell_id, reason))
+        self.elsewhere.add(cell_id)
+
     def close(self) -> None:
         """Once nothing runs: the cells still waiting fail (none do, unless the cells require
         one another in a cycle)."""
@@ -87,36 +98,43 @@ class _Releases:
         self.waiting = []
 
     def release(self) -> list[Cell]:
-        """The cells that may start now (those that never can go into `failed`)."""
+        """The cells that may start now (those that never can go into `failed` or `busy`)."""
         ready: list[Cell] = []
         still: list[Cell] = []
         for cell in self.waiting:
-            reason = None
-            waits = False
-            for required in cell.requires:
-                if self.store.read_done(required) is not None:
-                    continue
-                if required in self.broken:
-                    reason = f"the cell it requires, {required}, failed"
-                elif required in self.in_run:
-                    waits = True
-                    continue
-                else:
-                    reason = (
-                        f"it requires cell {required}, which is not done and not part of this "
-                        "run (run that cell's entry first, or drop --only/--task)"
-                    )
-                break
-            if reason is not None:
-                self._fail(cell.id, reason)
-                self.in_run.discard(cell.id)
-                self.bar.update(1)
-            elif waits:
+            verdict = self._verdict(cell)
+            if verdict == "ready":
+                ready.append(cell)
+            elif verdict == "waits":
                 still.append(cell)
             else:
-                ready.append(cell)
+                self.in_run.discard(cell.id)
+                self.bar.update(1)
         self.waiting = still
         return ready
+
+    def _verdict(self, cell: Cell) -> str:
+        """One of "ready", "waits" (a cell it requires is still part of this run) and
+        "dropped" (it went into `failed` or `busy`)."""
+        waits = False
+        for required in cell.requires:
+            if self.store.read_done(required) is not None:
+                continue
+            if required in self.elsewhere:
+                self._leave(cell.id, f"it requires {required}, which another run is running")
+            elif required in self.broken:
+                self._fail(cell.id, f"the cell it requires, {required}, failed")
+            elif required in self.in_run:
+                waits = True
+                continue
+            else:
+                self._fail(
+                    cell.id,
+                    f"it requires cell {required}, which is not done and not part of this run "
+                    "(run that cell's entry first, or drop --only/--task)",
+                )
+            return "dropped"
+        return "waits" if waits else "ready"
 
 
 def _bar(total: int, options: RunOptions) -> tqdm:
@@ -127,13 +145,12 @@ def _bar(total: int, options: RunOptions) -> tqdm:
 
 def _run_local(
     store: Store, cells: Sequence[Cell], options: RunOptions, on_done: Callable[[dict], None]
-) -> list[tuple[str, str]]:
+) -> _Releases:
     workers = options.workers or os.cpu_count() or 1
-    failed: list[tuple[str, str]] = []
     bar = _bar(len(cells), options)
     # On Ctrl-C or SIGTERM each running cell saves its checkpoint and queued ones never start
     # (karel_lang.workers).
-    releases = _Releases(store, cells, failed, bar)
+    releases = _Releases(store, cells, bar)
     try:
         with worker_pool(min(workers, len(cells))) as pool:
             pending: dict[Future, Cell] = {}
@@ -151,12 +168,12 @@ def _run_local(
             releases.close()
     finally:
         bar.close()
-    return failed
+    return releases
 
 
 def _run_ray(
     store: Store, cells: Sequence[Cell], options: RunOptions, on_done: Callable[[dict], None]
-) -> list[tuple[str, str]]:
+) -> _Releases:
     try:
         import ray
     except ImportError:
@@ -179,9 +196,8 @@ def _run_ray(
     task = ray.remote(num_cpus=1, max_retries=options.retries, retry_exceptions=False)(run_cell)
     root = str(store.root.resolve())
     pending: dict[Any, Cell] = {}
-    failed: list[tuple[str, str]] = []
     bar = _bar(len(cells), options)
-    releases = _Releases(store, cells, failed, bar)
+    releases = _Releases(store, cells, bar)
 
     def submit() -> None:
         for cell in releases.release():
@@ -203,7 +219,7 @@ def _run_ray(
         bar.close()
         if started_here:
             ray.shutdown()
-    return failed
+    return releases
 
 
 def run_cells(store: Store, cells: Sequence[Cell], options: RunOptions) -> RunSummary:
@@ -223,5 +239,5 @@ def run_cells(store: Store, cells: Sequence[Cell], options: RunOptions) -> RunSu
         ran += 1
 
     runner = _run_local if options.backend == "local" else _run_ray
-    failed = runner(store, todo, options, on_done)
-    return RunSummary(ran, failed)
+    releases = runner(store, todo, options, on_done)
+    return RunSummary(ran, releases.failed, releases.busy)

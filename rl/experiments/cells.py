@@ -20,7 +20,7 @@ from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_json, atomic_write_text
 from rl.experiments.provenance import now, provenance
 from rl.experiments.spec import Cell
-from rl.experiments.store import DONE_FILE, LEASE_FILE, Store
+from rl.experiments.store import DONE_FILE, LEASE_FILE, Store, hold_cell
 
 __all__ = ["EVALUATIONS", "run_cell"]
 
@@ -212,6 +212,16 @@ def run_cell(store_root: str, cell_json: dict[str, Any], backend: str = "local")
     if done is not None:
         return done
     directory = store.cell_dir(cell.id)
+    with hold_cell(directory):  # CellBusy: another run has it
+        # The other run may have finished the cell between our first look and the lock.
+        done = store.read_done(cell.id)
+        if done is not None:
+            return done
+        return _run_held(cell, directory, backend)
+
+
+def _run_held(cell: Cell, directory: Path, backend: str) -> dict[str, Any]:
+    """`run_cell` once this process holds the cell's lock."""
     atomic_write_json(directory / "cell.json", cell.to_json())
     lease = directory / LEASE_FILE
     started = now()

@@ -6,10 +6,16 @@
       cells/CELL_ID/
         cell.json              what the cell runs
         running.json           while a worker runs it (host, pid, start time)
+        running.lock           the worker's lock on the cell (see `hold_cell`)
         run/ or model/         the strategy's run folder (checkpoint.json while it runs) or the
                                VAE's model folder (last.pt while it trains)
         result.json curve.json best.karel provenance.json
         done.json              written last, atomically: the cell counts as done only then
+
+A worker holds an exclusive `flock` on the cell's `running.lock` while it runs the cell, so two
+runs into one store (two terminals, or two machines on one shared filesystem with working
+`flock`) never run the same cell: the second skips it. The kernel drops the lock when the
+process ends, however it ends, so no stale lease has to be cleaned up.
 
 A killed worker leaves no `done.json`, so its cell is never counted; its checkpoint lets the
 next run resume it. The index is a cache of the `done.json` files: workers (on any node of a
@@ -23,11 +29,13 @@ of seeds, and its source.
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
 import socket
 import sqlite3
 from collections.abc import Iterable, Iterator
-from contextlib import closing
+from contextlib import closing, contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -36,10 +44,11 @@ from karel_lang.fileio import atomic_write_json, atomic_write_text
 from karel_lang.workers import pid_alive
 from rl.experiments.spec import Cell, Experiment, load_experiment
 
-__all__ = ["CellState", "Store"]
+__all__ = ["CellBusy", "CellState", "Store", "hold_cell"]
 
 DONE_FILE = "done.json"
 LEASE_FILE = "running.json"
+LOCK_FILE = "running.lock"
 INDEX_FILE = "index.sqlite"
 
 _COLUMNS = {
@@ -77,6 +86,41 @@ class CellState:
     RUNNING = "running"
     INTERRUPTED = "interrupted"  # a checkpoint is there: the next run resumes it
     MISSING = "missing"
+
+
+class CellBusy(KarelError):
+    """Another process is running the cell (it holds the cell's lock)."""
+
+
+@contextmanager
+def hold_cell(directory: Path) -> Iterator[None]:
+    """Hold the lock of the cell in `directory` for the block; `CellBusy` if another process
+    holds it. The lock file stays: removing it could let two processes lock two files."""
+    directory.mkdir(parents=True, exist_ok=True)
+    descriptor = os.open(directory / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise CellBusy(f"{directory.name}: another process is running this cell") from None
+        yield
+    finally:
+        os.close(descriptor)  # closing the descriptor releases the lock
+
+
+def _locked(directory: Path) -> bool:
+    """Whether a process holds the lock of the cell in `directory` now."""
+    try:
+        descriptor = os.open(directory / LOCK_FILE, os.O_RDWR)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(descriptor)
+    return False
 
 
 def _row(record: dict[str, Any]) -> dict[str, Any]:
@@ -142,6 +186,10 @@ class Store:
         directory = self.cell_dir(cell.id)
         if self.read_done(cell.id) is not None:
             return CellState.DONE
+        if _locked(directory):
+            return CellState.RUNNING
+        # A lease without the lock: a worker of another machine (whose lock this machine may
+        # not see), or one whose process is gone.
         lease = directory / LEASE_FILE
         if lease.exists():
             try:

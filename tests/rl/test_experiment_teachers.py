@@ -16,6 +16,7 @@ from rl.evaluate import Evaluator
 from rl.experiments import RunOptions, Store, parse_experiment
 from rl.experiments.backends import _Releases, run_cells
 from rl.experiments.spec import Cell
+from rl.experiments.store import CellBusy
 from synth.runner import RunSpec, run_search
 
 # One small DRL teacher (4,096 steps) and one VIPER iteration of 2,048 steps from it.
@@ -101,9 +102,9 @@ def test_releases_wait_for_required_cells_and_give_up_on_failed_ones() -> None:
 
     a = cell("a")
     b, c, d = cell("b", a.id), cell("c", "id-done"), cell("d", "id-gone")
-    failed: list[tuple[str, str]] = []
     bar = tqdm(disable=True)
-    releases = _Releases(_Done({"id-done"}), [b, a, c, d], failed, bar)  # type: ignore[arg-type]
+    releases = _Releases(_Done({"id-done"}), [b, a, c, d], bar)  # type: ignore[arg-type]
+    failed = releases.failed
     ready = releases.release()
     assert ready == [a, c]  # b waits for a; d requires a cell neither done nor in the run
     assert [cell_id for cell_id, _ in failed] == [d.id]
@@ -116,6 +117,29 @@ def test_releases_wait_for_required_cells_and_give_up_on_failed_ones() -> None:
     assert failed[-1] == (a.id, "RuntimeError: worker lost")
     assert releases.release() == []
     assert failed[-1] == (b.id, f"the cell it requires, {a.id}, failed")
+    assert releases.busy == []
+
+
+def test_a_cell_another_run_holds_is_left_to_it_with_the_cells_that_require_it() -> None:
+    def cell(name: str, *requires: str) -> Cell:
+        params = {"method": name, "suite": "hprl", "task": "Maze", "budget": 1, "seed": 0}
+        return Cell("search", {**params, "config": {}}, name, requires)
+
+    a = cell("a")
+    b = cell("b", a.id)
+    releases = _Releases(_Done(set()), [a, b], tqdm(disable=True))  # type: ignore[arg-type]
+    assert releases.release() == [a]
+
+    def busy() -> dict:
+        raise CellBusy(f"{a.id}: another process is running this cell")
+
+    releases.settle(a, busy, lambda record: None)
+    assert releases.release() == []
+    assert releases.failed == []
+    assert releases.busy == [
+        (a.id, "another run is running it"),
+        (b.id, f"it requires {a.id}, which another run is running"),
+    ]
 
 
 @pytest.mark.parametrize(

@@ -15,9 +15,11 @@ from karel_lang.errors import KarelError
 from rl.evaluate import Evaluator
 from rl.experiments import CellState, RunOptions, Store, load_experiment, parse_experiment
 from rl.experiments.backends import run_cells
+from rl.experiments.cells import run_cell
 from rl.experiments.importer import import_benchmarks
 from rl.experiments.published import published_rows
 from rl.experiments.report import build_report
+from rl.experiments.store import CellBusy, hold_cell
 from rl.experiments.summary import IMPORTED, MISSING, PARTIAL, RAN, best_at, groups
 from synth.runner import RunSpec, run_search
 
@@ -119,6 +121,30 @@ def test_half_written_and_stale_cells_do_not_count(tmp_path) -> None:
     (folder / "running.json").write_text(json.dumps(alive), encoding="utf-8")
     assert store.state(cell) == CellState.RUNNING
     assert store.reindex() == 0
+
+
+def test_a_cell_another_run_holds_is_skipped_then_runs_once_free(tmp_path, capsys) -> None:
+    from karel_cli import main
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY, encoding="utf-8")
+    cells = list(load_experiment(path).cells())
+    store = Store(tmp_path / "store")
+    held = cells[0]
+    run = ["experiment", "run", str(path), "--store", str(store.root), "--no-progress"]
+    with hold_cell(store.cell_dir(held.id)):  # as a second `karel experiment run` would
+        assert store.state(held) == CellState.RUNNING
+        with pytest.raises(CellBusy):
+            run_cell(str(store.root), held.to_json())
+        assert main([*run, "--workers", "1"]) == 0  # the worker is another process
+        err = capsys.readouterr().err
+        assert f"cell {held.id} skipped: another run is running it" in err
+        assert f"{len(cells) - 1} cells ran; 1 left to the other run" in err
+        assert store.read_done(held.id) is None
+        assert all(store.read_done(cell.id) is not None for cell in cells[1:])
+    assert store.state(held) == CellState.MISSING  # the lock went with its holder
+    assert main([*run, "--workers", "1"]) == 0
+    assert f"1 cells ran; all {len(cells)} done" in capsys.readouterr().err
 
 
 def test_imported_summaries_reproduce_the_benchmark_files(tmp_path) -> None:
