@@ -102,6 +102,7 @@ def _cmd_add(args: argparse.Namespace) -> int:
 
 def _cmd_status(args: argparse.Namespace) -> int:
     from rl.experiments import CellState, Store, load_experiment
+    from rl.experiments.forecast import forecast
 
     experiment = load_experiment(args.file)
     store = Store(args.store)
@@ -117,6 +118,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
         f"{experiment.name}: " + ", ".join(f"{counts[s]} {s}" for s in order),
         file=sys.stderr,
     )
+    print(f"{experiment.name}: {forecast(store, cells).describe()}", file=sys.stderr)
     bar = tqdm(total=len(cells), initial=counts[CellState.DONE], unit="cell", desc="done",
                file=sys.stderr, disable=args.no_progress)  # fmt: skip
     bar.close()
@@ -199,7 +201,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add.set_defaults(handler=_cmd_add)
 
     status = commands.add_parser(
-        "status", help="list done, running, interrupted and missing cells",
+        "status",
+        help="list done, running, interrupted and missing cells, and how long the missing ones "
+        "should take (judged by the done cells of the same entry)",
     )  # fmt: skip
     status.add_argument("file", metavar="FILE", help="experiment file (TOML)")
     status.add_argument("--store", default=DEFAULT_STORE, help=f"store folder ({DEFAULT_STORE})")

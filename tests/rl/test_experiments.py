@@ -16,6 +16,7 @@ from rl.evaluate import Evaluator
 from rl.experiments import CellState, RunOptions, Store, load_experiment, parse_experiment
 from rl.experiments.backends import run_cells
 from rl.experiments.cells import run_cell
+from rl.experiments.forecast import Forecast, forecast
 from rl.experiments.importer import import_benchmarks
 from rl.experiments.published import published_rows
 from rl.experiments.report import build_report
@@ -145,6 +146,32 @@ def test_a_cell_another_run_holds_is_skipped_then_runs_once_free(tmp_path, capsy
     assert store.state(held) == CellState.MISSING  # the lock went with its holder
     assert main([*run, "--workers", "1"]) == 0
     assert f"1 cells ran; all {len(cells)} done" in capsys.readouterr().err
+
+
+def test_the_forecast_judges_missing_cells_by_done_cells_of_their_entry(tmp_path) -> None:
+    text = TINY + '\n[[methods]]\nlabel = "R"\nmethod = "random"\nbudget = 50\n'
+    cells = list(parse_experiment(text).cells())
+    hc = {(c.params["task"], c.seed): c for c in cells if c.label == "HC"}
+    store = Store(tmp_path)
+
+    def finish(cell, seconds: float) -> None:
+        store.write_done({"cell": cell.to_json(), "source": "ran",
+                          "metrics": {"wall_time": seconds}})  # fmt: skip
+
+    assert forecast(store, cells).describe() == (
+        "no estimate: none of the 8 cells left has a done cell of its entry"
+    )
+    finish(hc["StairClimber", 0], 10.0)
+    finish(hc["StairClimber", 1], 30.0)
+    # Maze's HC cells go by the longest StairClimber one; R's cells have nothing to go by.
+    assert forecast(store, cells) == Forecast(2 * 30.0, 0, 2, 4)
+    finish(hc["Maze", 0], 100.0)
+    late = forecast(store, cells)
+    assert late == Forecast(100.0, 1, 0, 4)
+    assert late.describe() == (
+        "about 0.0 hours of one worker for 1 of the 5 cells left "
+        "(4 with no done cell of their entry to go by)"
+    )
 
 
 def test_imported_summaries_reproduce_the_benchmark_files(tmp_path) -> None:
