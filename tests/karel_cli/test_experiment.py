@@ -17,7 +17,8 @@ from pathlib import Path
 import pytest
 
 from karel_cli import main
-from rl.experiments import Store
+from rl.experiments import Store, load_experiment
+from rl.experiments.store import hold_cell
 
 TINY = """
 name = "tiny"
@@ -92,7 +93,13 @@ def test_the_ray_backend_runs_the_same_cells(grid, tmp_path, capsys) -> None:
     local, remote = tmp_path / "local", tmp_path / "ray"
     assert main(["experiment", "run", str(grid), "--store", str(local), "--no-progress"]) == 0
     args = ["experiment", "run", str(grid), "--store", str(remote), "--no-progress"]
+    held = next(load_experiment(grid).cells())
+    capsys.readouterr()
+    with hold_cell(Store(remote).cell_dir(held.id)):  # another run holds it: Ray skips it
+        assert main([*args, "--backend", "ray", "--workers", "2"]) == 0
+    assert f"cell {held.id} skipped: another run is running it" in capsys.readouterr().err
     assert main([*args, "--backend", "ray", "--workers", "2"]) == 0
+    assert "1 cells ran; all 6 done" in capsys.readouterr().err
     assert _results(remote) == _results(local) and len(_results(local)) == 6
     record = next(Store(remote).done_records())
     assert record["provenance"]["backend"] == "ray"
