@@ -71,9 +71,19 @@ def _run_search(cell: Cell, directory: Path) -> tuple[dict[str, Any], dict[str, 
     if not result_path.exists():  # else: it ended but was killed before done.json
         evaluator = Evaluator(params["task"], params["suite"])
         config = dict(params["config"])
+        store_root = directory.parent.parent
         teacher = config.get("teacher")
         if teacher and not Path(teacher).is_absolute():  # an experiment's teacher cell
-            config["teacher"] = str(directory.parent.parent / teacher)
+            config["teacher"] = str(store_root / teacher)
+        model = config.get("model")
+        if model and _names_a_required_cell(model, cell):  # a VAE experiment's model cell
+            folder = store_root / model
+            if not (folder / "model.pt").is_file():
+                raise KarelError(
+                    f"{folder}: the model this cell searches with is not there (a cell imported "
+                    "as a summary keeps no model; delete its done.json to train it)"
+                )
+            config["model"] = str(folder)
         spec = RunSpec(
             params["method"], evaluator.search_problem(), params["budget"], params["seed"],
             config,
@@ -83,6 +93,12 @@ def _run_search(cell: Cell, directory: Path) -> tuple[dict[str, Any], dict[str, 
     result = json.loads(result_path.read_text(encoding="utf-8"))
     metrics, curve = _search_metrics(result, params["suite"])
     return metrics, curve, result.get("best_program")
+
+
+def _names_a_required_cell(path: str, cell: Cell) -> bool:
+    """Whether `path` is a store-relative `cells/ID/...` folder of a cell `cell` requires."""
+    parts = Path(path).parts
+    return len(parts) >= 2 and parts[0] == "cells" and parts[1] in cell.requires
 
 
 def _run_vae(cell: Cell, directory: Path) -> tuple[dict[str, Any], dict[str, Any], None]:

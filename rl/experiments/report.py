@@ -314,16 +314,46 @@ def _figure(
     return caption
 
 
+def _search_columns(
+    experiment: Experiment, model_label: str, entries: list[Group]
+) -> list[tuple[str, dict[int, Group], list[str]]]:
+    """The columns of the searches that use the models of `model_label` (a VAE experiment's
+    `[[methods]]`): a header, the group of each latent, and the entry's compared rows."""
+    columns = []
+    for entry in experiment.methods:
+        if entry.model != model_label:
+            continue
+        found: dict[tuple[str, str, int], dict[int, Group]] = {}
+        for group in entries:
+            if group.label == entry.label and "latent" in group.key:
+                key = (group.key["suite"], group.key["task"], group.key["budget"])
+                found.setdefault(key, {})[int(group.key["latent"])] = group
+        for (suite, task, budget), by_latent in found.items():
+            header = f"{entry.label}: {task}"
+            if len(entry.suites) > 1:
+                header += f" ({suite})"
+            if len(entry.budgets) > 1:
+                header += f", budget {budget:,}"
+            columns.append((header, by_latent, list(entry.compare)))
+    return columns
+
+
 def _vae_section(doc: _Doc, experiment: Experiment, entries: list[Group], out: Path) -> None:
     sources = _Sources()
     rows_by_id = published_rows()
     for model in experiment.models:
         chosen = [g for g in entries if g.label == model.label]
         compare = [rows_by_id[r] for r in model.compare]
+        searches = _search_columns(experiment, model.label, entries)
+        compared_searches = [
+            rows_by_id[r] for r in dict.fromkeys(r for _, _, ids in searches for r in ids)
+        ]
         train = "all" if model.train_programs is None else f"{model.train_programs:,}"
         doc.heading(3, f"{model.label}: {model.epochs} epochs, {train} training programs")
         header = ["latent", "program reconstruction", "execution reconstruction", "training"]
         header += [f"paper: {r.row} {sources.ref(r.id, r.source())}" for r in compare]
+        header += [title for title, _, _ in searches]
+        header += [f"paper: {r.row} {sources.ref(r.id, r.source())}" for r in compared_searches]
         header += ["source"]
         table = []
         for group in chosen:
@@ -340,10 +370,23 @@ def _vae_section(doc: _Doc, experiment: Experiment, entries: list[Group], out: P
                 ]
             row += [_published(r, latent, 2, 100) + ("%" if r.value(latent) else "")
                     for r in compare]  # fmt: skip
+            row += [
+                _mean_std(by_latent[latent], 2, sources) if latent in by_latent else "–"
+                for _, by_latent, _ in searches
+            ]
+            row += [_published(r, latent, 2) for r in compared_searches]
             where = group.metrics.get("sources", []) if group.status != MISSING else []
             row.append("; ".join(sources.ref(s, s) if s != "ran" else "ran" for s in where) or "–")
             table.append(row)
-        doc.text("Reconstruction on the validation programs at the best epoch (n: trainings):")
+        doc.text(
+            "Reconstruction on the validation programs at the best epoch (n: trainings)"
+            + (
+                "; the searches' final return (the evaluation return, mean ± std over seeds) "
+                "with the model of that latent size (trained with the entry's first seed):"
+                if searches
+                else ":"
+            )
+        )
         doc.table(header, table)
         for group in chosen:
             for curve in group.curves:

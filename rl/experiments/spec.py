@@ -31,7 +31,12 @@ VAE experiment (`kind = "vae"`): `data`, `seeds`, and `[[models]]` entries with 
 compression layer and the executor's GRU sized like the latent, as in HPRL's code), `preset`
 (`karel train-vae --preset`: hprl, the default, leaps or leaps-p; LEAPS's presets size the
 GRUs and the executor like the latent, as its one `num_lstm_cell_units` does) and `compare`.
-Each training runs on one thread.
+Each training runs on one thread. It may also have `[[methods]]` entries, as a search
+experiment's, each with `model = "LABEL"`, a `[[models]]` entry: one search cell per latent
+of that entry (and suite, task, budget, seed), whose strategy searches with the model trained
+in that entry's cell of that latent and of the entry's first seed (it runs first; the cell's
+config gets `model`, the store-relative folder of that model) — HPRL's Table 4 columns of
+task returns per latent size. The strategy must take a `model` config field.
 
 Reconstruction experiment (`kind = "reconstruction"`, HPRL's Table 3, `synth.vae.ood`):
 `seeds` and `[[models]]` entries with `label`, `model` (a model directory; default the shipped
@@ -121,6 +126,8 @@ def cell_id(kind: str, params: dict[str, Any]) -> str:
     digest = hashlib.sha256(_canonical({"kind": kind, **params}).encode()).hexdigest()[:10]
     if kind == "search":
         head = f"{params['method']}_{params['suite']}_{params['task']}_b{params['budget']}"
+        if "latent" in params:  # searching a VAE experiment's model of this latent size
+            head += f"_z{params['latent']}"
     elif kind == "aggregate":  # an imported summary of several seeds
         head = f"agg_{params['method']}_{params['suite']}_{params['task']}_b{params['budget']}"
         return f"{head}_n{len(params['seeds'])}_{digest}"
@@ -147,6 +154,8 @@ class MethodEntry:
     teacher: str | None = None
     """viper: the label of the drl entry whose cell of the same suite, task and seed trained
     this cell's teacher (that cell runs first; its best policy is distilled)."""
+    model: str | None = None
+    """In a VAE experiment: the label of the `[[models]]` entry whose models it searches with."""
 
 
 @dataclass(frozen=True)
@@ -221,11 +230,23 @@ class Experiment:
         entry = next(e for e in self.methods if e.label == label)
         return Cell("search", _search_params(entry, suite, task, entry.budgets[0], seed), label)
 
+    def _model_cells(self, label: str) -> dict[int, Cell]:
+        """The cells of `[[models]]` entry `label` of its first seed, by latent."""
+        model = next(m for m in self.models if m.label == label)
+        cells = [c for c in self._vae_cells(model) if c.seed == model.seeds[0]]
+        return {int(c.params["latent"]): c for c in cells}
+
     def cells(self) -> Iterator[Cell]:
-        """Every cell of the grid, in file order (method, suite, task, budget, seed)."""
+        """Every cell of the grid, in file order (method, suite, task, budget, seed; a VAE
+        experiment's models before the searches that use them)."""
         from rl.tasks import task_names
 
+        for model in self.models:
+            yield from self._vae_cells(model)
         for entry in self.methods:
+            if entry.model is not None:
+                yield from self._searches_of_models(entry)
+                continue
             for suite in entry.suites:
                 tasks = entry.tasks or tuple(task_names(suite))
                 for task in tasks:
@@ -242,22 +263,6 @@ class Experiment:
                                 "search", {**params, "config": config}, entry.label,
                                 requires=(teacher.id,),
                             )  # fmt: skip
-        for model in self.models:
-            for latent in model.latents:
-                for seed in model.seeds:
-                    params = {
-                        "data": self.data,
-                        "latent": latent,
-                        "compressed": latent if model.tie_latent else None,
-                        "executor_hidden": latent if model.tie_latent else None,
-                        "epochs": model.epochs,
-                        "train_programs": model.train_programs,
-                        "validation_programs": model.validation_programs,
-                        "seed": seed,
-                    }
-                    if model.preset != "hprl":  # (keeps the ids of the cells made before)
-                        params["preset"] = model.preset
-                    yield Cell("vae", params, model.label)
         for target_entry in self.reconstructions:
             digest = model_digest(target_entry.model)
             for length in target_entry.lengths:
@@ -273,6 +278,41 @@ class Experiment:
                         "seed": seed,
                     }
                     yield Cell("reconstruction", params, target_entry.label)
+
+    def _vae_cells(self, model: VaeEntry) -> Iterator[Cell]:
+        for latent in model.latents:
+            for seed in model.seeds:
+                params = {
+                    "data": self.data,
+                    "latent": latent,
+                    "compressed": latent if model.tie_latent else None,
+                    "executor_hidden": latent if model.tie_latent else None,
+                    "epochs": model.epochs,
+                    "train_programs": model.train_programs,
+                    "validation_programs": model.validation_programs,
+                    "seed": seed,
+                }
+                if model.preset != "hprl":  # (keeps the ids of the cells made before)
+                    params["preset"] = model.preset
+                yield Cell("vae", params, model.label)
+
+    def _searches_of_models(self, entry: MethodEntry) -> Iterator[Cell]:
+        """A VAE experiment's search entry: one cell per latent of its model entry."""
+        from rl.tasks import task_names
+
+        assert entry.model is not None
+        for latent, trained in self._model_cells(entry.model).items():
+            for suite in entry.suites:
+                for task in entry.tasks or tuple(task_names(suite)):
+                    for budget in entry.budgets:
+                        for seed in entry.seeds:
+                            params = _search_params(entry, suite, task, budget, seed)
+                            # The path is relative to the store: cells.py resolves it there.
+                            config = {**entry.config, "model": f"cells/{trained.id}/model"}
+                            yield Cell(
+                                "search", {**params, "config": config, "latent": latent},
+                                entry.label, requires=(trained.id,),
+                            )  # fmt: skip
 
 
 class _Reader:
@@ -342,7 +382,7 @@ class _Reader:
 _TOP_KEYS = {"name", "title", "description", "kind", "seeds", "suites", "tasks", "checkpoints"}
 _TOP_KEYS |= {"methods", "models", "data", "notes", "order"}
 _METHOD_KEYS = {"label", "method", "budget", "budgets", "config", "seeds", "suites", "tasks"}
-_METHOD_KEYS |= {"compare", "teacher"}
+_METHOD_KEYS |= {"compare", "teacher", "model"}
 _MODEL_KEYS = {"label", "latents", "epochs", "train_programs", "validation_programs"}
 _MODEL_KEYS |= {"tie_latent", "seeds", "compare", "preset"}
 _RECONSTRUCTION_KEYS = {"label", "model", "method", "lengths", "targets", "budget", "reward"}
@@ -373,6 +413,12 @@ def _method(where: str, table: Any, defaults: dict[str, Any]) -> MethodEntry:
                 raise read.fail("tasks", f"{task!r} is not a task of the {suite} suite")
     config = read.get("config", dict, {})
     teacher = _teacher_label(read, method, config)
+    model = read.get("model", str, None)
+    if model is not None:
+        if "model" not in strategy.Config.__dataclass_fields__:
+            raise read.fail("model", f"{method} searches no program embedding (no model field)")
+        if config.get("model"):
+            raise read.fail("model", "give the model entry or config.model, not both")
     try:  # checked now, as a run would check it, so a typo fails before any cell runs
         validate_config(strategy.Config(**config))
     except TypeError as error:
@@ -390,6 +436,7 @@ def _method(where: str, table: Any, defaults: dict[str, Any]) -> MethodEntry:
         tasks=tasks,
         compare=read.strings("compare"),
         teacher=teacher,
+        model=model,
     )
 
 
@@ -436,6 +483,24 @@ def _check_teachers(where: str, methods: tuple[MethodEntry, ...]) -> None:
             raise KarelError(
                 f"{at}: {entry.teacher!r} does not run seed(s) {', '.join(map(str, seeds))}"
             )
+
+
+def _check_models(where: str, models: tuple[VaeEntry, ...], methods: tuple[MethodEntry, ...]):
+    """Each search entry of a VAE experiment names one of its `[[models]]` entries, by a label
+    that no model entry has."""
+    labels = [model.label for model in models]
+    for i, entry in enumerate(methods):
+        at = f"{where}: methods[{i}]"
+        if entry.model is None:
+            raise KarelError(f'{at}: model: missing (the [[models]] entry it searches with: '
+                             f'{", ".join(map(repr, labels))})')  # fmt: skip
+        if entry.model not in labels:
+            raise KarelError(
+                f"{at}: model: no [[models]] entry is labelled {entry.model!r} "
+                f"(labels: {', '.join(map(repr, labels))})"
+            )
+        if entry.label in labels:
+            raise KarelError(f"{at}: label: {entry.label!r} is also a [[models]] entry's label")
 
 
 def _model(where: str, table: Any, defaults: dict[str, Any]) -> VaeEntry:
@@ -533,6 +598,9 @@ def parse_experiment(text: str, where: str = "<experiment>") -> Experiment:
         if not methods:
             raise read.fail("methods", "list at least one [[methods]] entry")
         _check_teachers(where, methods)
+        if any(entry.model is not None for entry in methods):
+            raise read.fail("methods", 'model = "LABEL" names a [[models]] entry of a kind = '
+                            '"vae" experiment')  # fmt: skip
         if "models" in data:
             raise read.fail("models", '[[models]] belongs to kind = "vae" experiments')
     elif kind == "vae":
@@ -540,8 +608,11 @@ def parse_experiment(text: str, where: str = "<experiment>") -> Experiment:
         models = tuple(_model(f"{where}: models[{i}]", t, defaults) for i, t in enumerate(entries))
         if not models:
             raise read.fail("models", "list at least one [[models]] entry")
-        if "methods" in data:
-            raise read.fail("methods", '[[methods]] belongs to kind = "search" experiments')
+        methods = tuple(
+            _method(f"{where}: methods[{i}]", t, defaults)
+            for i, t in enumerate(read.get("methods", list, []))
+        )
+        _check_models(where, models, methods)
     else:
         entries = read.get("models", list)
         reconstructions = tuple(

@@ -192,7 +192,12 @@ def test_imported_summaries_reproduce_the_benchmark_files(tmp_path) -> None:
         assert (group.mean, group.std, group.n) == (row["final_mean"], row["final_std"], 8)
         assert "benchmarks/results/search_lelis_hc.json" in group.source
     assert {g.status for g in entries if g.label == "SHC"} == {MISSING}
-    vae = groups(store, load_experiment(ROOT / "experiments/table4-latent.toml"))
+    imported = ("ablation-60k", "shipped")  # ("for HPRL" and its searches were never imported)
+    vae = [
+        g
+        for g in groups(store, load_experiment(ROOT / "experiments/table4-latent.toml"))
+        if g.label in imported
+    ]
     assert [g.status for g in vae] == [RAN] * 6
     shipped = vae[-1]
     assert shipped.curves[0]["points"][-1] == [5, 0.8984]
@@ -264,6 +269,95 @@ def test_no_solve_figure_when_no_seed_solved(tmp_path) -> None:
     solved = Group("e", "chc", {"task": "Maze"}, 2, RAN, 2, metrics={"to_solve": [40, None]})
     assert solve_distribution([unsolved, solved], tmp_path / "f.png", "t") is not None
     assert (tmp_path / "f.png").exists()
+
+
+TINY_VAE = """
+name = "tiny-table4"
+kind = "vae"
+data = "{data}"
+seeds = [0]
+
+[[models]]
+label = "tiny"
+latents = [8, 16]
+epochs = 1
+train_programs = 24
+validation_programs = 8
+
+[[methods]]
+label = "CEM"
+method = "cem"
+model = "tiny"
+suites = ["lelis"]
+tasks = ["Maze"]
+budget = 64
+compare = ["hprl-t4-cleanhouse"]
+"""
+
+
+def test_a_vae_experiments_searches_use_the_models_its_cells_trained(tmp_path) -> None:
+    from karel_cli import main
+    from synth.dataset import DatasetConfig, generate_dataset
+
+    data = tmp_path / "data"
+    generate_dataset(DatasetConfig(n=40, seed=3, chunk_size=40), data, progress=False)
+    path = tmp_path / "tiny-table4.toml"
+    path.write_text(TINY_VAE.format(data=data), encoding="utf-8")
+    experiment = load_experiment(path)
+    vae_8, vae_16, cem_8, cem_16 = experiment.cells()
+    assert (vae_8.kind, cem_8.kind) == ("vae", "search")
+    for vae, cem in ((vae_8, cem_8), (vae_16, cem_16)):
+        assert cem.requires == (vae.id,) and cem.params["latent"] == vae.params["latent"]
+        assert cem.params["config"] == {"model": f"cells/{vae.id}/model"}
+    assert cem_8.id.startswith("cem_lelis_Maze_b64_z8_s0_")
+
+    store_dir = tmp_path / "store"
+    run = ["experiment", "run", str(path), "--store", str(store_dir), "--no-progress"]
+    assert main([*run, "--workers", "2"]) == 0  # the searches wait for their models
+    store = Store(store_dir)
+    for vae, cem in ((vae_8, cem_8), (vae_16, cem_16)):
+        result = json.loads((store.cell_dir(cem.id) / "run" / "result.json").read_text())
+        assert result["config"]["model"] == str(store.cell_dir(vae.id) / "model")
+        assert store.read_done(cem.id)["metrics"]["final_return"] == result["best_return"]
+    out = tmp_path / "report"
+    assert main(["experiment", "report", str(store_dir), "--out", str(out)]) == 0
+    markdown = (out / "results.md").read_text(encoding="utf-8")
+    header = next(line for line in markdown.splitlines() if line.startswith("latent |"))
+    assert "| CEM: Maze |" in header and "paper: HPRL on CleanHouse" in header
+    row_16 = next(line for line in markdown.splitlines() if line.startswith("16 |"))
+    assert "(n=1)" in row_16.split(" | ")[4] and row_16.split(" | ")[5] == "0.47"
+
+    # A model cell imported as a summary has no model to search with: its searches say so.
+    bare = Store(tmp_path / "bare")
+    for vae in (vae_8, vae_16):
+        metrics = {"program_accuracy": 0.5, "execution_accuracy": 0.5}
+        bare.write_done({"cell": vae.to_json(), "source": "imported", "metrics": metrics})
+    summary = run_cells(bare, [cem_8], RunOptions(workers=1, progress=False))
+    [(cell_id, reason)] = summary.failed
+    assert cell_id == cem_8.id and "the model this cell searches with is not there" in reason
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (
+            ('model = "tiny"\nsuites', 'model = "big"\nsuites'),
+            "no \\[\\[models\\]\\] entry is labelled 'big'",
+        ),
+        (('model = "tiny"\nsuites', "suites"), "model: missing"),
+        (('method = "cem"', 'method = "random"'), "random searches no program embedding"),
+        (('label = "CEM"', 'label = "tiny"'), "also a \\[\\[models\\]\\] entry's label"),
+    ],
+)
+def test_bad_searches_of_a_vae_experiment_say_what_is_wrong(change, message) -> None:
+    with pytest.raises(KarelError, match=message):
+        parse_experiment(TINY_VAE.format(data="d").replace(*change), "t.toml")
+
+
+def test_a_search_experiment_has_no_model_entries_to_name() -> None:
+    text = TINY.replace('method = "hc"', 'method = "cem"\nmodel = "tiny"')
+    with pytest.raises(KarelError, match='names a \\[\\[models\\]\\] entry of a kind = "vae"'):
+        parse_experiment(text, "t.toml")
 
 
 def test_a_vae_grid_trains_each_cell_and_reports_its_reconstruction(tmp_path, capsys) -> None:
