@@ -169,7 +169,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run = commands.add_parser(
         "run", help="run every cell of an experiment that the store does not hold",
         description="Run the missing cells of FILE; interrupted cells resume from their "
-        "checkpoint; Ctrl-C lets each running cell save a checkpoint first.",
+        "checkpoint; Ctrl-C lets each running cell save a checkpoint first. Cells that another "
+        "run into the same store is running are skipped (each worker locks its cell), so two "
+        "runs of one file share its cells.",
     )  # fmt: skip
     run.add_argument("file", metavar="FILE", help="experiment file (TOML)")
     run.add_argument("--store", default=DEFAULT_STORE, help=f"store folder ({DEFAULT_STORE})")
