@@ -205,7 +205,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     status = commands.add_parser(
         "status",
         help="list done, running, interrupted and missing cells, and how long the missing ones "
-        "should take (judged by the done cells of the same entry)",
+        "should take (judged by like cells done)",
     )  # fmt: skip
     status.add_argument("file", metavar="FILE", help="experiment file (TOML)")
     status.add_argument("--store", default=DEFAULT_STORE, help=f"store folder ({DEFAULT_STORE})")

@@ -1,10 +1,11 @@
-"""How long the cells a store lacks will take, judged by the cells of the same entry it holds.
+"""How long the cells a store lacks will take, judged by the like cells it holds.
 
 A missing cell is expected to take the mean wall time of the done cells that differ from it
-only in the seed (same entry label, kind, suite, task and budget); when none is done, the
-longest of the done cells of the same entry and budget on other tasks (rougher: a run that
-solves its task stops early, one that does not spends the whole budget, so the longest is
-the likelier guess for a task not yet seen); when there is none either, it has no estimate.
+only in the seed. When none is done, it takes the longest of the done cells with the same
+method, settings and budget on another task or suite: rougher, since a run that solves its
+task stops early and one that does not spends the whole budget, so the longest is the likelier
+guess for a task not seen yet. When there is none either, it has no estimate. Entries' labels
+play no part (two entries with the same settings share their cells).
 An interrupted cell counts as a whole one (how far its checkpoint got is the strategy's own
 business). The wall times are those the cells recorded, so they carry whatever load the
 machine had then.
@@ -12,6 +13,7 @@ machine had then.
 
 from __future__ import annotations
 
+import json
 import statistics
 from collections import defaultdict
 from collections.abc import Iterable
@@ -33,9 +35,9 @@ class Forecast:
     estimated: int
     """Cells with an estimate from the same entry and task."""
     rough: int
-    """Cells estimated from the longest cell of the same entry on other tasks."""
+    """Cells estimated from the longest like cell on another task."""
     unknown: int
-    """Cells with no done cell of their entry to go by."""
+    """Cells with no like cell done to go by."""
 
     @property
     def cells(self) -> int:
@@ -47,36 +49,36 @@ class Forecast:
             return "nothing left to run"
         known = self.estimated + self.rough
         if not known:
-            return f"no estimate: none of the {self.cells} cells left has a done cell of its entry"
+            return f"no estimate: none of the {self.cells} cells left has a like cell done"
         hours = self.seconds / 3600
         text = f"about {hours:.1f} hours of one worker for {known} of the {self.cells} cells left"
         notes = []
         if self.rough:
-            notes.append(f"{self.rough} judged by their entry's longest cell on another task")
+            notes.append(f"{self.rough} judged by the longest like cell on another task")
         if self.unknown:
-            notes.append(f"{self.unknown} with no done cell of their entry to go by")
+            notes.append(f"{self.unknown} with no like cell done to go by")
         return text + (f" ({'; '.join(notes)})" if notes else "")
 
 
-def _task_key(cell: Cell | dict[str, Any]) -> tuple[Any, ...]:
-    kind, label, params = _parts(cell)
-    return (kind, label, params.get("suite"), params.get("task"), _size(params))
-
-
-def _entry_key(cell: Cell | dict[str, Any]) -> tuple[Any, ...]:
-    kind, label, params = _parts(cell)
-    return (kind, label, _size(params))
-
-
-def _parts(cell: Cell | dict[str, Any]) -> tuple[str, str | None, dict[str, Any]]:
+def _params(cell: Cell | dict[str, Any]) -> tuple[str, dict[str, Any]]:
     if isinstance(cell, Cell):
-        return cell.kind, cell.label, cell.params
-    return cell["kind"], cell.get("label"), cell["params"]
+        return cell.kind, cell.params
+    return cell["kind"], cell["params"]
 
 
-def _size(params: dict[str, Any]) -> Any:
-    """What sets a cell's length besides its task: the budget, or a VAE's latent and epochs."""
-    return params.get("budget", (params.get("latent"), params.get("epochs")))
+def _key(cell: Cell | dict[str, Any], *dropped: str) -> str:
+    """What a cell is, less the params `dropped`."""
+    kind, params = _params(cell)
+    kept = {k: v for k, v in params.items() if k not in dropped}
+    return json.dumps([kind, kept], sort_keys=True)
+
+
+def _task_key(cell: Cell | dict[str, Any]) -> str:
+    return _key(cell, "seed")
+
+
+def _entry_key(cell: Cell | dict[str, Any]) -> str:
+    return _key(cell, "seed", "suite", "task")
 
 
 def _wall_time(record: dict[str, Any]) -> float | None:
@@ -88,8 +90,8 @@ def _wall_time(record: dict[str, Any]) -> float | None:
 
 def forecast(store: Store, cells: Iterable[Cell]) -> Forecast:
     """The expected time of the cells of `cells` that `store` does not hold as done."""
-    by_task: dict[tuple[Any, ...], list[float]] = defaultdict(list)
-    by_entry: dict[tuple[Any, ...], list[float]] = defaultdict(list)
+    by_task: dict[str, list[float]] = defaultdict(list)
+    by_entry: dict[str, list[float]] = defaultdict(list)
     for record in store.done_records():
         seconds = _wall_time(record)
         if seconds is None or record["cell"]["kind"] == "aggregate":

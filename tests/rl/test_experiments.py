@@ -159,7 +159,7 @@ def test_the_forecast_judges_missing_cells_by_done_cells_of_their_entry(tmp_path
                           "metrics": {"wall_time": seconds}})  # fmt: skip
 
     assert forecast(store, cells).describe() == (
-        "no estimate: none of the 8 cells left has a done cell of its entry"
+        "no estimate: none of the 8 cells left has a like cell done"
     )
     finish(hc["StairClimber", 0], 10.0)
     finish(hc["StairClimber", 1], 30.0)
@@ -170,7 +170,7 @@ def test_the_forecast_judges_missing_cells_by_done_cells_of_their_entry(tmp_path
     assert late == Forecast(100.0, 1, 0, 4)
     assert late.describe() == (
         "about 0.0 hours of one worker for 1 of the 5 cells left "
-        "(4 with no done cell of their entry to go by)"
+        "(4 with no like cell done to go by)"
     )
 
 
