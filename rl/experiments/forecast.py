@@ -60,24 +60,17 @@ class Forecast:
         return text + (f" ({'; '.join(notes)})" if notes else "")
 
 
-def _params(cell: Cell | dict[str, Any]) -> tuple[str, dict[str, Any]]:
-    if isinstance(cell, Cell):
-        return cell.kind, cell.params
-    return cell["kind"], cell["params"]
-
-
-def _key(cell: Cell | dict[str, Any], *dropped: str) -> str:
+def _key(cell: Cell, *dropped: str) -> str:
     """What a cell is, less the params `dropped`."""
-    kind, params = _params(cell)
-    kept = {k: v for k, v in params.items() if k not in dropped}
-    return json.dumps([kind, kept], sort_keys=True)
+    kept = {k: v for k, v in cell.params.items() if k not in dropped}
+    return json.dumps([cell.kind, kept], sort_keys=True)
 
 
-def _task_key(cell: Cell | dict[str, Any]) -> str:
+def _task_key(cell: Cell) -> str:
     return _key(cell, "seed")
 
 
-def _entry_key(cell: Cell | dict[str, Any]) -> str:
+def _entry_key(cell: Cell) -> str:
     return _key(cell, "seed", "suite", "task")
 
 
@@ -92,15 +85,18 @@ def forecast(store: Store, cells: Iterable[Cell]) -> Forecast:
     """The expected time of the cells of `cells` that `store` does not hold as done."""
     by_task: dict[str, list[float]] = defaultdict(list)
     by_entry: dict[str, list[float]] = defaultdict(list)
+    done: set[str] = set()
     for record in store.done_records():
+        cell = Cell.from_json(record["cell"])
+        done.add(record["cell"]["id"])
         seconds = _wall_time(record)
-        if seconds is None or record["cell"]["kind"] == "aggregate":
+        if seconds is None or cell.kind == "aggregate":
             continue
-        by_task[_task_key(record["cell"])].append(seconds)
-        by_entry[_entry_key(record["cell"])].append(seconds)
+        by_task[_task_key(cell)].append(seconds)
+        by_entry[_entry_key(cell)].append(seconds)
     seconds, estimated, rough, unknown = 0.0, 0, 0, 0
     for cell in cells:
-        if store.read_done(cell.id) is not None:
+        if cell.id in done:
             continue
         if times := by_task.get(_task_key(cell)):
             seconds += statistics.fmean(times)

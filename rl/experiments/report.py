@@ -316,9 +316,9 @@ def _figure(
 
 def _search_columns(
     experiment: Experiment, model_label: str, entries: list[Group]
-) -> list[tuple[str, dict[int, Group], list[str]]]:
+) -> list[tuple[str, dict[int, Group]]]:
     """The columns of the searches that use the models of `model_label` (a VAE experiment's
-    `[[methods]]`): a header, the group of each latent, and the entry's compared rows."""
+    `[[methods]]`): a header and the group of each latent."""
     columns = []
     for entry in experiment.methods:
         if entry.model != model_label:
@@ -334,7 +334,7 @@ def _search_columns(
                 header += f" ({suite})"
             if len(entry.budgets) > 1:
                 header += f", budget {budget:,}"
-            columns.append((header, by_latent, list(entry.compare)))
+            columns.append((header, by_latent))
     return columns
 
 
@@ -345,14 +345,13 @@ def _vae_section(doc: _Doc, experiment: Experiment, entries: list[Group], out: P
         chosen = [g for g in entries if g.label == model.label]
         compare = [rows_by_id[r] for r in model.compare]
         searches = _search_columns(experiment, model.label, entries)
-        compared_searches = [
-            rows_by_id[r] for r in dict.fromkeys(r for _, _, ids in searches for r in ids)
-        ]
+        compared = (r for e in experiment.methods if e.model == model.label for r in e.compare)
+        compared_searches = [rows_by_id[r] for r in dict.fromkeys(compared)]
         train = "all" if model.train_programs is None else f"{model.train_programs:,}"
         doc.heading(3, f"{model.label}: {model.epochs} epochs, {train} training programs")
         header = ["latent", "program reconstruction", "execution reconstruction", "training"]
         header += [f"paper: {r.row} {sources.ref(r.id, r.source())}" for r in compare]
-        header += [title for title, _, _ in searches]
+        header += [title for title, _ in searches]
         header += [f"paper: {r.row} {sources.ref(r.id, r.source())}" for r in compared_searches]
         header += ["source"]
         table = []
@@ -372,7 +371,7 @@ def _vae_section(doc: _Doc, experiment: Experiment, entries: list[Group], out: P
                     for r in compare]  # fmt: skip
             row += [
                 _mean_std(by_latent[latent], 2, sources) if latent in by_latent else "–"
-                for _, by_latent, _ in searches
+                for _, by_latent in searches
             ]
             row += [_published(r, latent, 2) for r in compared_searches]
             where = group.metrics.get("sources", []) if group.status != MISSING else []

@@ -117,6 +117,17 @@ def _search_params(entry: MethodEntry, suite: str, task: str, budget: int, seed:
     }  # fmt: skip
 
 
+def _search_grid(entry: MethodEntry) -> Iterator[dict[str, Any]]:
+    """The params of each of the entry's cells: suite, task, budget, seed, in file order."""
+    from rl.tasks import task_names
+
+    for suite in entry.suites:
+        for task in entry.tasks or tuple(task_names(suite)):
+            for budget in entry.budgets:
+                for seed in entry.seeds:
+                    yield _search_params(entry, suite, task, budget, seed)
+
+
 def _canonical(value: Any) -> str:
     return json.dumps(value, sort_keys=True, separators=(",", ":"))
 
@@ -239,30 +250,24 @@ class Experiment:
     def cells(self) -> Iterator[Cell]:
         """Every cell of the grid, in file order (method, suite, task, budget, seed; a VAE
         experiment's models before the searches that use them)."""
-        from rl.tasks import task_names
-
         for model in self.models:
             yield from self._vae_cells(model)
         for entry in self.methods:
             if entry.model is not None:
                 yield from self._searches_of_models(entry)
                 continue
-            for suite in entry.suites:
-                tasks = entry.tasks or tuple(task_names(suite))
-                for task in tasks:
-                    for budget in entry.budgets:
-                        for seed in entry.seeds:
-                            params = _search_params(entry, suite, task, budget, seed)
-                            if entry.teacher is None:
-                                yield Cell("search", params, entry.label)
-                                continue
-                            teacher = self._teacher_cell(entry.teacher, suite, task, seed)
-                            # The path is relative to the store: cells.py resolves it there.
-                            config = {**entry.config, "teacher": f"cells/{teacher.id}/run"}
-                            yield Cell(
-                                "search", {**params, "config": config}, entry.label,
-                                requires=(teacher.id,),
-                            )  # fmt: skip
+            for params in _search_grid(entry):
+                if entry.teacher is None:
+                    yield Cell("search", params, entry.label)
+                    continue
+                teacher = self._teacher_cell(
+                    entry.teacher, params["suite"], params["task"], params["seed"]
+                )
+                # The path is relative to the store: cells.py resolves it there.
+                config = {**entry.config, "teacher": f"cells/{teacher.id}/run"}
+                yield Cell(
+                    "search", {**params, "config": config}, entry.label, requires=(teacher.id,)
+                )
         for target_entry in self.reconstructions:
             digest = model_digest(target_entry.model)
             for length in target_entry.lengths:
@@ -298,21 +303,15 @@ class Experiment:
 
     def _searches_of_models(self, entry: MethodEntry) -> Iterator[Cell]:
         """A VAE experiment's search entry: one cell per latent of its model entry."""
-        from rl.tasks import task_names
-
         assert entry.model is not None
         for latent, trained in self._model_cells(entry.model).items():
-            for suite in entry.suites:
-                for task in entry.tasks or tuple(task_names(suite)):
-                    for budget in entry.budgets:
-                        for seed in entry.seeds:
-                            params = _search_params(entry, suite, task, budget, seed)
-                            # The path is relative to the store: cells.py resolves it there.
-                            config = {**entry.config, "model": f"cells/{trained.id}/model"}
-                            yield Cell(
-                                "search", {**params, "config": config, "latent": latent},
-                                entry.label, requires=(trained.id,),
-                            )  # fmt: skip
+            # The path is relative to the store: cells.py resolves it there.
+            config = {**entry.config, "model": f"cells/{trained.id}/model"}
+            for params in _search_grid(entry):
+                yield Cell(
+                    "search", {**params, "config": config, "latent": latent}, entry.label,
+                    requires=(trained.id,),
+                )  # fmt: skip
 
 
 class _Reader:

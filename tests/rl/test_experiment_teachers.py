@@ -87,6 +87,11 @@ def test_a_viper_cell_whose_teacher_is_not_in_the_run_says_so(tmp_path) -> None:
     assert cell_id == viper.id and "not part of this run" in reason
 
 
+def _cell(name: str, *requires: str) -> Cell:
+    params = {"method": name, "suite": "hprl", "task": "Maze", "budget": 1, "seed": 0}
+    return Cell("search", {**params, "config": {}}, name, requires)
+
+
 class _Done:
     def __init__(self, done: set[str]) -> None:
         self.done = done
@@ -96,12 +101,8 @@ class _Done:
 
 
 def test_releases_wait_for_required_cells_and_give_up_on_failed_ones() -> None:
-    def cell(name: str, *requires: str) -> Cell:
-        params = {"method": name, "suite": "hprl", "task": "Maze", "budget": 1, "seed": 0}
-        return Cell("search", {**params, "config": {}}, name, requires)
-
-    a = cell("a")
-    b, c, d = cell("b", a.id), cell("c", "id-done"), cell("d", "id-gone")
+    a = _cell("a")
+    b, c, d = _cell("b", a.id), _cell("c", "id-done"), _cell("d", "id-gone")
     bar = tqdm(disable=True)
     releases = _Releases(_Done({"id-done"}), [b, a, c, d], bar)  # type: ignore[arg-type]
     failed = releases.failed
@@ -121,12 +122,8 @@ def test_releases_wait_for_required_cells_and_give_up_on_failed_ones() -> None:
 
 
 def test_a_cell_another_run_holds_is_left_to_it_with_the_cells_that_require_it() -> None:
-    def cell(name: str, *requires: str) -> Cell:
-        params = {"method": name, "suite": "hprl", "task": "Maze", "budget": 1, "seed": 0}
-        return Cell("search", {**params, "config": {}}, name, requires)
-
-    a = cell("a")
-    b = cell("b", a.id)
+    a = _cell("a")
+    b = _cell("b", a.id)
     releases = _Releases(_Done(set()), [a, b], tqdm(disable=True))  # type: ignore[arg-type]
     assert releases.release() == [a]
 
