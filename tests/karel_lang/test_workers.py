@@ -77,7 +77,12 @@ from karel_lang.interrupts import Interrupted, deferred_interrupts
 from karel_lang.workers import worker_pool
 
 
-def quick():
+def quick(started):
+    # Returns only once the other job runs: so the two ran at once, on two started workers (a
+    # worker still starting up, before its handlers are set, is not what this scenario tests).
+    deadline = time.monotonic() + 120
+    while not Path(started).exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
     return "done"
 
 
@@ -94,7 +99,7 @@ def until_interrupted(started):
 if __name__ == "__main__":
     started = Path(sys.argv[1])
     with worker_pool(2) as pool:
-        first = pool.submit(quick)  # two jobs at once: two workers
+        first = pool.submit(quick, str(started))  # two jobs at once: two workers
         long = pool.submit(until_interrupted, str(started))
         assert first.result(timeout=120) == "done"
         deadline = time.monotonic() + 120
