@@ -1,9 +1,10 @@
-"""`karel experiment run|add|status|report|import`: experiment grids, the results store, the report.
+"""`karel experiment run|add|status|merge|report|import`: grids, the results store, the report.
 
     karel experiment run FILE [--store DIR] [--backend local|ray] [--address ADDR] [--workers N]
                               [--only LABEL] [--task TASK]
     karel experiment add FILE... [--store DIR]
     karel experiment status FILE [--store DIR]
+    karel experiment merge SOURCE [--into DIR] [--interrupted]
     karel experiment report STORE [--out DIR]
     karel experiment import RESULTS_DIR [--store DIR] [--model MODEL_DIR ...]
 
@@ -125,6 +126,39 @@ def _cmd_status(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_merge(args: argparse.Namespace) -> int:
+    from rl.experiments import Store
+    from rl.experiments.merge import merge_stores
+
+    source = Store(args.source)
+    if not source.cells_dir.is_dir():
+        raise KarelError(f"{source.root}: no results store here (no cells/ folder)")
+    report = merge_stores(source, Store(args.into), interrupted=args.interrupted)
+    for cell_id in report.done:
+        print(f"done         {cell_id}")
+    for cell_id in report.interrupted:
+        print(f"interrupted  {cell_id}")
+    for name in report.experiments:
+        print(f"experiment   {name}")
+    lines = [
+        f"{len(report.done)} done and {len(report.interrupted)} interrupted cells merged "
+        f"into {args.into}",
+        f"{len(report.kept)} kept as {args.into} has them (done, running or a newer checkpoint)",
+    ]
+    if report.unfinished:
+        lines.append(f"{len(report.unfinished)} interrupted cells left out (--interrupted "
+                     "copies them with their checkpoints)")  # fmt: skip
+    if report.running:
+        lines.append(f"{len(report.running)} cells running in {args.source} left out: stop "
+                     "that run (Ctrl-C saves a checkpoint) and merge again: "
+                     + ", ".join(report.running))  # fmt: skip
+    for name in report.differing_experiments:
+        lines.append(f"experiments/{name} differs between the stores: {args.into}'s is kept")
+    for line in lines:
+        print(line, file=sys.stderr)
+    return EXIT_OK
+
+
 def _cmd_report(args: argparse.Namespace) -> int:
     from rl.experiments import Store
     from rl.experiments.report import build_report
@@ -213,6 +247,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     status.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_filters(status)
     status.set_defaults(handler=_cmd_status)
+
+    merge = commands.add_parser(
+        "merge", help="copy another store's finished (and, if asked, interrupted) cells into "
+        "this one",
+        description="Copy the cells of SOURCE that are further along than --into's: done "
+        "cells it lacks (without their runs' checkpoint blobs) and, with --interrupted, "
+        "interrupted ones with their checkpoints, so that a run into --into resumes them. "
+        "Cells done or running in --into are never touched; cells running in SOURCE are left "
+        "out. Experiment files --into lacks are copied.",
+    )  # fmt: skip
+    merge.add_argument("source", metavar="SOURCE", help="the store to copy from")
+    merge.add_argument("--into", default=DEFAULT_STORE,
+                       help=f"the store to copy into ({DEFAULT_STORE})")  # fmt: skip
+    merge.add_argument("--interrupted", action="store_true",
+                       help="also copy interrupted cells with their checkpoints")  # fmt: skip
+    merge.set_defaults(handler=_cmd_merge)
 
     report = commands.add_parser(
         "report", help="Markdown and HTML report (tables next to published numbers, figures)",

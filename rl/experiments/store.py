@@ -50,6 +50,8 @@ DONE_FILE = "done.json"
 LEASE_FILE = "running.json"
 LOCK_FILE = "running.lock"
 INDEX_FILE = "index.sqlite"
+CHECKPOINTS = ("run/checkpoint.json", "model/last.pt")
+"""The files whose presence makes an unfinished cell interrupted (resumable), by cell kind."""
 
 _COLUMNS = {
     "id": "TEXT PRIMARY KEY",
@@ -183,8 +185,12 @@ class Store:
             return None
 
     def state(self, cell: Cell) -> str:
-        directory = self.cell_dir(cell.id)
-        if self.read_done(cell.id) is not None:
+        return self.state_of(cell.id)
+
+    def state_of(self, cell_id: str) -> str:
+        """The `CellState` of the cell folder `cell_id` (missing if there is none)."""
+        directory = self.cell_dir(cell_id)
+        if self.read_done(cell_id) is not None:
             return CellState.DONE
         if _locked(directory):
             return CellState.RUNNING
@@ -198,8 +204,7 @@ class Store:
                     return CellState.RUNNING
             except (OSError, json.JSONDecodeError, KeyError, ValueError, TypeError):
                 pass
-        checkpoints = ("run/checkpoint.json", "model/last.pt")
-        if any((directory / name).exists() for name in checkpoints):
+        if any((directory / name).exists() for name in CHECKPOINTS):
             return CellState.INTERRUPTED
         return CellState.MISSING
 
@@ -208,6 +213,8 @@ class Store:
         if not self.cells_dir.is_dir():
             return
         for directory in sorted(self.cells_dir.iterdir()):
+            if directory.name.startswith("."):  # a merge's staging copy (rl.experiments.merge)
+                continue
             record = self.read_done(directory.name)
             if record is not None:
                 yield record
