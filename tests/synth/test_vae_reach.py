@@ -19,8 +19,8 @@ torch.set_num_threads(1)
 RECONSTRUCTED = (
     "DEF run m( WHILE c( frontIsClear c) w( IF c( markersPresent c) i( putMarker i) move w) m)"
 )
-# A right-hand wall follower (CleanHouse's solutions repeat it): its embedding decodes to
-# another program (`putMarker` for `pickMarker`), but a fitted latent gives it.
+# A right-hand wall follower (run twice it scores 0.99 on hprl CleanHouse): its embedding
+# decodes to another program (one `move` fewer), but a latent fitted in a few steps gives it.
 WALL_FOLLOWER = (
     "DEF run m( WHILE c( frontIsClear c) w( move WHILE c( not c( rightIsClear c) c) w( "
     "pickMarker move w) turnRight w) m)"
