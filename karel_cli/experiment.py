@@ -112,7 +112,9 @@ def _cmd_status(args: argparse.Namespace) -> int:
     if not args.summary:
         width = max(len(cell.id) for cell in cells)
         for cell in cells:
-            print(f"{cell.id:<{width}}  {cell.label:<14} {states[cell.id]}")
+            progress = store.progress(cell) if states[cell.id] != CellState.DONE else None
+            shown = states[cell.id] + ("" if progress is None else f" ({progress:.0%})")
+            print(f"{cell.id:<{width}}  {cell.label:<14} {shown}")
     counts = Counter(states.values())
     order = (CellState.DONE, CellState.RUNNING, CellState.INTERRUPTED, CellState.MISSING)
     print(

@@ -6,9 +6,10 @@ method, settings and budget on another task or suite: rougher, since a run that 
 task stops early and one that does not spends the whole budget, so the longest is the likelier
 guess for a task not seen yet. When there is none either, it has no estimate. Entries' labels
 play no part (two entries with the same settings share their cells).
-An interrupted cell counts as a whole one (how far its checkpoint got is the strategy's own
-business). The wall times are those the cells recorded, so they carry whatever load the
-machine had then.
+An interrupted search cell counts for the part of its budget its checkpoint has not spent
+(`Store.progress`; a run that solves early stops sooner, so this is an upper bound like the
+rest). The wall times are those the cells recorded, so they carry whatever load the machine had
+then.
 """
 
 from __future__ import annotations
@@ -98,11 +99,12 @@ def forecast(store: Store, cells: Iterable[Cell]) -> Forecast:
     for cell in cells:
         if cell.id in done:
             continue
+        left = 1.0 - (store.progress(cell) or 0.0)
         if times := by_task.get(_task_key(cell)):
-            seconds += statistics.fmean(times)
+            seconds += left * statistics.fmean(times)
             estimated += 1
         elif times := by_entry.get(_entry_key(cell)):
-            seconds += max(times)
+            seconds += left * max(times)
             rough += 1
         else:
             unknown += 1

@@ -208,6 +208,17 @@ class Store:
             return CellState.INTERRUPTED
         return CellState.MISSING
 
+    def progress(self, cell: Cell) -> float | None:
+        """How far an interrupted search cell's checkpoint got: its evaluations (in the
+        budget's unit) over the cell's budget, in [0, 1]; None without such a checkpoint."""
+        path = self.cell_dir(cell.id) / CHECKPOINTS[0]
+        try:
+            spent = float(json.loads(path.read_text(encoding="utf-8"))["evaluator"]["evaluations"])
+            total = float(cell.params["budget"])
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError):
+            return None
+        return min(1.0, max(0.0, spent / total)) if total > 0 else None
+
     def done_records(self) -> Iterator[dict[str, Any]]:
         """Every finished cell's record (aggregates included), in folder-name order."""
         if not self.cells_dir.is_dir():

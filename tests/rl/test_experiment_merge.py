@@ -136,5 +136,10 @@ def test_the_command_lists_what_it_merged_and_what_it_left(cells, tmp_path, caps
     assert main(["experiment", "merge", str(source.root), "--into", str(target),
                  "--interrupted"]) == 0  # fmt: skip
     assert f"interrupted  {cells[1].id}" in capsys.readouterr().out
+    grid = tmp_path / "tiny.toml"
+    grid.write_text(TINY)
+    assert main(["experiment", "status", str(grid), "--store", str(target), "--no-progress"]) == 0
+    progress = Store(target).progress(cells[1])
+    assert f"interrupted ({progress:.0%})" in capsys.readouterr().out
     assert main(["experiment", "merge", str(tmp_path / "nothing"), "--into", str(target)]) != 0
     assert "no results store here" in capsys.readouterr().err

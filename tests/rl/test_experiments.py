@@ -172,6 +172,13 @@ def test_the_forecast_judges_missing_cells_by_done_cells_of_their_entry(tmp_path
         "about 0.0 hours of one worker for 1 of the 5 cells left "
         "(4 with no like cell done to go by)"
     )
+    # An interrupted cell counts for the part of its budget its checkpoint has not spent.
+    assert store.progress(hc["Maze", 1]) is None
+    _stopped_run(store, hc["Maze", 1])
+    spent = json.loads((store.cell_dir(hc["Maze", 1].id) / "run" / "checkpoint.json").read_text())
+    progress = store.progress(hc["Maze", 1])
+    assert 0 < progress < 1 and progress == spent["evaluator"]["evaluations"] / 200
+    assert forecast(store, cells) == Forecast((1 - progress) * 100.0, 1, 0, 4)
 
 
 def test_imported_summaries_reproduce_the_benchmark_files(tmp_path) -> None:
