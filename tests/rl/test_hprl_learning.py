@@ -18,7 +18,11 @@ from synth.runner import RunSpec, run_search
 
 pytestmark = pytest.mark.slow  # tens of seconds: decoding, running and learning
 
-BUDGET = 12_000
+# Training's floating-point rounding depends on the CPU (oneDNN picks its kernels by the
+# instruction set), so the macro steps to solve differ between machines of the same build:
+# seed 0 solved within 12,000 on the machine this test was written on and at 13,312 on a later
+# one (seed 1 there: 7,680). The budget leaves room for that; the run stops once solved.
+BUDGET = 30_000
 
 
 def test_ppo_default_preset_solves_stair_climber(tmp_path):
