@@ -109,12 +109,33 @@ def latent_reach(
     masks = torch.as_tensor(sequence_masks(ids, vocab, config.max_len))
     tokens = torch.as_tensor(ids, dtype=torch.long)
     lengths = torch.as_tensor((ids != vocab.pad_id).sum(axis=1), dtype=torch.long)
+    model.eval()
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    for parameter in trainable:  # frozen while fitting, as the caller had them afterwards
+        parameter.requires_grad_(False)
+    try:
+        return _fit(model, ids, masks, tokens, lengths, steps, lr, check_every)
+    finally:
+        for parameter in trainable:
+            parameter.requires_grad_(True)
+
+
+def _fit(
+    model: ProgramVAE,
+    ids: np.ndarray,
+    masks: torch.Tensor,
+    tokens: torch.Tensor,
+    lengths: torch.Tensor,
+    steps: int,
+    lr: float,
+    check_every: int,
+) -> list[Reach]:
+    """The two steps of `latent_reach` on encoded programs, the model frozen."""
+    config = model.config
+    vocab = model.vocab
     targets = tokens[:, 1:]
     real = targets != vocab.pad_id
     width = ids.shape[1]
-    model.eval()
-    for parameter in model.parameters():
-        parameter.requires_grad_(False)
 
     def latent_of(u: torch.Tensor) -> torch.Tensor:
         return torch.tanh(u) if config.squash else u
