@@ -347,6 +347,7 @@ class MetaVecEnv(VecEnv):
     def __init__(self, batch: MetaBatch) -> None:
         self.batch = batch
         observation, action = _spaces(batch)
+        self.render_mode = None  # SB3's VecEnv reads it (and warns without it)
         super().__init__(batch.n_envs, observation, action)
         self._actions: np.ndarray | None = None
         self._observations = np.zeros((batch.n_envs, *batch.observation_shape), np.uint8)

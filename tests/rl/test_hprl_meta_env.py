@@ -193,7 +193,10 @@ def test_check_env_passes_on_the_single_env(squash):
 
 def test_vec_env_resets_finished_envs_and_keeps_the_terminal_observation():
     decoder = StubDecoder([TURN, CLIMB])
-    env = MetaVecEnv(MetaBatch("StairClimber", 2, decoder, MetaEnvConfig(squash=False)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # SB3 warns when a VecEnv has no render_mode
+        env = MetaVecEnv(MetaBatch("StairClimber", 2, decoder, MetaEnvConfig(squash=False)))
+    assert env.render_mode is None
     env.reset()
     actions = np.array([[1.0, -1.0], [-1.0, 1.0]])  # env 0 turns, env 1 solves
     obs, rewards, dones, infos = env.step(actions)
