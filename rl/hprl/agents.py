@@ -221,6 +221,9 @@ class SACSettings:
     batch_size: int = 512
     buffer_size: int = 100_000
     gamma: float = 0.99
+    tau: float = 0.005
+    gradient_steps: int = 1
+    """Gradient steps per step of all envs (the authors' loop: 1, so one per 16 macro steps)."""
 
 
 PPO_PRESETS: dict[str, PPOSettings] = {
@@ -338,7 +341,8 @@ def make_sac(env: Any, settings: SACSettings, *, seed: int, **kwargs: Any):
     return DelayedActorSAC(
         "CnnPolicy", env, learning_rate=settings.learning_rate,
         buffer_size=settings.buffer_size, learning_starts=settings.learning_starts,
-        batch_size=settings.batch_size, gamma=settings.gamma,
+        batch_size=settings.batch_size, gamma=settings.gamma, tau=settings.tau,
+        gradient_steps=settings.gradient_steps,
         ent_coef=f"auto_{settings.initial_temperature}",
         actor_update_interval=settings.actor_update_interval,
         target_update_interval=settings.target_update_interval,

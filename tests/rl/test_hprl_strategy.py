@@ -163,3 +163,22 @@ def test_tensorboard_logs_through_sb3s_logger(tmp_path):
             values += [e.step for e in events.Scalars("hprl/evaluation_return")]
             assert "train/value_loss" in tags  # SB3's own scalars, in the same log
     assert sorted(values) == list(range(CHUNK, 1025, CHUNK))
+
+
+def test_sac_settings_reach_the_agent(monkeypatch):
+    # gradient_steps and tau are SACSettings fields (the presets benchmark varies them): the
+    # SB3 model the strategy builds takes them, and one step of the 16 envs then trains that
+    # many gradient steps.
+    small = replace(
+        SAC_PRESETS["default"], gradient_steps=3, tau=0.02, learning_starts=16, batch_size=16,
+        buffer_size=256,
+    )  # fmt: skip
+    monkeypatch.setitem(SAC_PRESETS, "default", small)
+    score = Evaluator("Maze", "hprl")
+    budget = BudgetedEvaluator(score, 10_000, max_return=float("inf"))
+    made = HprlSAC(HprlSAC.Config(sac_chunk=32), score.search_problem(), budget,
+                   np.random.default_rng(1))  # fmt: skip
+    made.start()
+    assert made.model.gradient_steps == 3 and made.model.tau == 0.02
+    made.step()  # 2 steps of the 16 envs: the first fills the seed phase, the second trains
+    assert made.model._n_updates == 3
