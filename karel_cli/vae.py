@@ -188,7 +188,7 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
     import torch
 
     from synth.vae.checkpoint import load_model
-    from synth.vae.data import load_split
+    from synth.vae.data import load_split, train_texts
     from synth.vae.shipped import model_directory
     from synth.vae.train import reconstruction_metrics
 
@@ -202,6 +202,7 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
         max_len=model.config.max_len,
         programs=args.programs,
         progress=not args.no_progress,
+        exclude=train_texts(args.unseen_by),
     )
     if data.vocab != model.vocab:
         raise KarelError(
@@ -214,6 +215,7 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
         "model": model_dir,
         "data": args.data,
         "split": args.split,
+        "unseen_by": list(args.unseen_by),
         "programs": metrics.programs,
         "program_accuracy": metrics.program_accuracy,
         "execution_accuracy": metrics.execution_accuracy,
@@ -223,10 +225,11 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
+        unseen = f", none in {' or '.join(args.unseen_by)}'s train split" if args.unseen_by else ""
         print(
-            f"{model_dir} on {args.data} ({args.split}, {metrics.programs} programs): program "
-            f"reconstruction {100 * metrics.program_accuracy:.2f}%, execution reconstruction "
-            f"{100 * metrics.execution_accuracy:.2f}%"
+            f"{model_dir} on {args.data} ({args.split}, {metrics.programs} programs{unseen}): "
+            f"program reconstruction {100 * metrics.program_accuracy:.2f}%, execution "
+            f"reconstruction {100 * metrics.execution_accuracy:.2f}%"
         )
     return 0
 
@@ -284,6 +287,12 @@ def _register_eval(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--programs", type=positive_int, metavar="N",
         help="measure the first N programs of the split only (default: all)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--unseen-by", nargs="+", default=[], metavar="DATA_DIR",
+        help="leave out the programs that the train split of any of these datasets holds, so "
+        "that models trained on different datasets meet on programs none of them saw "
+        "(applied before --programs)",
     )  # fmt: skip
     parser.add_argument(
         "--eval-batch", type=positive_int, default=1024, metavar="B",

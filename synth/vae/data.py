@@ -18,7 +18,7 @@ published LEAPS / HPRL files).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,6 +43,7 @@ __all__ = [
     "load_split",
     "load_splits",
     "one_hot_states",
+    "train_texts",
 ]
 
 _IGNORE = -100  # torch's cross-entropy ignore_index
@@ -570,16 +571,20 @@ def load_split(
     max_len: int = 40,
     programs: int | None = None,
     progress: bool = False,
+    exclude: Collection[str] = (),
 ) -> tuple[DemoSet, Semantics]:
     """One split of a dataset directory in memory (its first `programs` programs if given),
     with the rules its demonstrations were recorded under.
 
     Programs of more than `max_len` tokens are left out (the reference loader's rule: HPRL
-    keeps programs of fewer than 40 tokens); a vocabulary other than the model's is the
-    caller's to check.
+    keeps programs of fewer than 40 tokens), and so are the programs whose one-line text is in
+    `exclude` (see `train_texts`); a vocabulary other than the model's is the caller's to check.
     """
     dataset = open_dataset(directory, token_limit=max_len + 1)
     indices = dataset.split(split)
+    if exclude:
+        texts = dataset.texts
+        indices = indices[[texts[int(i)] not in exclude for i in indices]]
     if programs is not None:
         indices = indices[:programs]
     if indices.size == 0:
@@ -591,6 +596,17 @@ def load_split(
             dataset, indices, max_len=max_len, progress=progress, desc=f"{split} split"
         )
         return data, demo_semantics(dataset)
+
+
+def train_texts(directories: Iterable[str]) -> frozenset[str]:
+    """The one-line texts of every program in the train splits of `directories`: what models
+    trained on those datasets have seen (`load_split(exclude=...)` leaves them out)."""
+    seen: set[str] = set()
+    for directory in directories:
+        dataset = open_dataset(directory)
+        texts = dataset.texts
+        seen.update(texts[int(i)] for i in dataset.split("train"))
+    return frozenset(seen)
 
 
 def load_splits(

@@ -14,6 +14,7 @@ from karel_cli import main
 from karel_lang.interpreter import run_batch
 from karel_lang.vocab import decode
 from synth.dataset import DatasetConfig, generate_dataset
+from synth.dataset.loader import open_dataset
 from synth.vae.checkpoint import (
     LAST_FILE,
     METRICS_FILE,
@@ -24,7 +25,7 @@ from synth.vae.checkpoint import (
     save_checkpoint,
 )
 from synth.vae.config import ModelConfig, TrainConfig
-from synth.vae.data import Splits, load_splits
+from synth.vae.data import Splits, load_split, load_splits, train_texts
 from synth.vae.decode import decode_latents
 from synth.vae.model import ProgramVAE
 from synth.vae.train import METRIC_COLUMNS, batch_losses, reconstruction_metrics, train_vae
@@ -203,6 +204,31 @@ def test_eval_vae_reports_the_validation_metrics_of_a_model(
     assert summary["execution_accuracy"] == expected.execution_accuracy
     assert main(["eval-vae", "--data", dataset_dir, "--model", str(tmp_path / "none")]) == 2
     assert "model.pt" in capsys.readouterr().err
+
+
+def test_eval_vae_unseen_by_leaves_out_what_another_datasets_train_split_holds(
+    tmp_path: Path, dataset_dir: str, capsys
+) -> None:
+    # Another seed's dataset of the same generator: short programs recur in both.
+    other = tmp_path / "other"
+    generate_dataset(DatasetConfig(n=200, seed=12, chunk_size=200), other, progress=False)
+    seen = train_texts([str(other)])
+    dataset = open_dataset(dataset_dir)
+    validation = [int(i) for i in dataset.split("validation")]
+    unseen = [i for i in validation if dataset.texts[i] not in seen]
+    assert 0 < len(unseen) < len(validation)  # the check below must leave some out, not all
+    torch.manual_seed(3)
+    model = ProgramVAE(ModelConfig(**_SMALL))
+    save_checkpoint(tmp_path / MODEL_FILE, model)
+    argv = ["eval-vae", "--data", dataset_dir, "--model", str(tmp_path), "--no-progress",
+            "--json", "--unseen-by", str(other)]  # fmt: skip
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["programs"] == len(unseen) and summary["unseen_by"] == [str(other)]
+    data, _ = load_split(dataset_dir, "validation", exclude=seen)
+    assert len(data) == len(unseen)
+    for row, index in enumerate(unseen):  # the same programs, in the split's order
+        assert data.tokens[row, : data.lengths[row]].tolist() == dataset.tokens(index).tolist()
 
 
 def test_a_damaged_or_foreign_config_json_stops_loading(tmp_path: Path) -> None:
