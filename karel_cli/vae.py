@@ -44,6 +44,7 @@ from karel_lang.config import (
     validate_config,
 )
 from karel_lang.errors import KarelError, missing_dependency
+from karel_lang.interrupts import Interrupted
 from synth.vae.config import PRESETS, ModelConfig, TrainConfig, preset
 from synth.vae.shipped import MODEL_HELP
 
@@ -102,15 +103,22 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
         "training on %d programs, validating on %d (%s) into %s",
         len(splits.train), len(splits.validation), args.data, args.out,
     )  # fmt: skip
-    result = train_vae(
-        splits,
-        args.out,
-        model_config,
-        train_config,
-        resume=args.resume,
-        progress=not args.no_progress,
-        log=log.info,
-    )
+    try:
+        result = train_vae(
+            splits,
+            args.out,
+            model_config,
+            train_config,
+            resume=args.resume,
+            progress=not args.no_progress,
+            log=log.info,
+        )
+    except Interrupted:
+        log.info(
+            "stopped after its step; %s holds it: `karel train-vae --out %s --resume` continues",
+            out / LAST_FILE, out,
+        )  # fmt: skip
+        raise
     best = result.best
     summary = {
         "out": result.out_dir,

@@ -43,6 +43,6 @@ def model_directory(value: str | Path | None) -> Path:
 
 MODEL_HELP = (
     "VAE: a model directory (karel train-vae --out) or a shipped model's name "
-    f"(hprl-64, leaps-256); default: the shipped {DEFAULT_MODEL}"
+    f"({', '.join(shipped_models())}); default: the shipped {DEFAULT_MODEL}"
 )
 """The one help text of every `--model` option."""

@@ -53,6 +53,7 @@ from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_bytes
 from karel_lang.interpreter import Termination, run_batch
 from karel_lang.interpreter.from_tokens import compile_ids
+from karel_lang.interrupts import deferred_interrupts
 from karel_lang.semantics import Semantics
 from karel_lang.vocab import decode
 from synth.vae.checkpoint import (
@@ -473,8 +474,13 @@ def train_vae(
         return train.batch(part, demos=config.uses_executor) if part.size else None
 
     shards: GradientShards | None
-    with gradient_shards(train, splits.directory, model_config, config) as shards:
-        while epoch < config.epochs:
+    # Ctrl-C or SIGTERM ends the step in progress, saves last.pt there and then stops, so a
+    # resumed run loses nothing (a second signal stops at once, losing the partial epoch).
+    with (
+        deferred_interrupts() as signals,
+        gradient_shards(train, splits.directory, model_config, config) as shards,
+    ):
+        while epoch < config.epochs and not signals.requested:
             order = np.random.default_rng([config.seed, epoch]).permutation(len(train))
             epoch_start = time.perf_counter()
             sums = np.array(partial[:6])
@@ -514,7 +520,9 @@ def train_vae(
                 bar.update(1)
                 bar.set_postfix(loss=f"{losses.total.item():.3f}", refresh=False)
                 now = time.perf_counter()
-                interrupted = stop_after_steps is not None and total_steps >= stop_after_steps
+                interrupted = signals.requested or (
+                    stop_after_steps is not None and total_steps >= stop_after_steps
+                )
                 if interrupted or (
                     now - last_save >= 60.0 * config.checkpoint_minutes and step < steps_per_epoch
                 ):
@@ -572,5 +580,6 @@ def train_vae(
             )
     if board is not None:
         board.close()
+    signals.raise_if_requested()
     best = history[best_epoch - 1] if best_epoch is not None else None
     return TrainResult(str(directory), epoch, best_epoch, best, history, interrupted)

@@ -13,7 +13,14 @@ from karel_cli import main
 from karel_lang.grammar import GRAMMAR_VERSION
 from synth.dataset import DatasetConfig, generate_dataset
 from synth.latent_search import DEFAULT_MODEL_DIR
-from synth.vae.checkpoint import CONFIG_FILE, METRICS_FILE, MODEL_FILE, load_checkpoint, load_model
+from synth.vae.checkpoint import (
+    CONFIG_FILE,
+    LAST_FILE,
+    METRICS_FILE,
+    MODEL_FILE,
+    load_checkpoint,
+    load_model,
+)
 from synth.vae.config import TrainConfig
 from synth.vae.data import load_split
 from synth.vae.train import reconstruction_metrics
@@ -73,7 +80,7 @@ def test_a_model_option_takes_a_shipped_models_name_or_a_path(tmp_path: Path, mo
     assert model_directory("models/hprl-64") == Path("models/hprl-64")  # a path, not a name
 
 
-@pytest.mark.parametrize("name", ["hprl-64", "leaps-256"])
+@pytest.mark.parametrize("name", ["hprl-64", "hprl-64-1m", "leaps-256"])
 def test_karel_search_cem_takes_a_shipped_model_by_name(name, tmp_path: Path, capsys) -> None:
     argv = ["search", "--method", "cem", "--task", "StairClimber", "--budget", "100",
             "--seed", "0", "--model", name, "--out", str(tmp_path / "run"),
@@ -106,4 +113,46 @@ def test_the_shipped_leaps_model_reconstructs_fresh_dataset_programs(tmp_path: P
     leaps = load_model(LEAPS_DIR)
     metrics = reconstruction_metrics(leaps, data, semantics, TrainConfig())
     assert metrics.program_accuracy >= LEAPS_FLOOR
+    assert metrics.execution_accuracy >= metrics.program_accuracy
+
+
+SCALE_DIR = DEFAULT_MODEL_DIR.parent / "hprl-64-1m"
+SCALE_RUN = Path(__file__).resolve().parents[2] / "checkpoints" / "vae" / "hprl-64-1m"
+SCALE_FLOOR = 0.9  # see test_the_1m_model_reconstructs_fresh_dataset_programs
+
+
+def test_the_1m_model_is_hprls_64d_model_trained_on_a_million_programs() -> None:
+    scale = load_model(SCALE_DIR)
+    default = load_model(DEFAULT_MODEL_DIR)
+    assert scale.config == default.config  # the same model; only the training differs
+    assert (SCALE_DIR / MODEL_FILE).stat().st_size < 8_000_000  # a few MB
+    stored = json.loads((SCALE_DIR / CONFIG_FILE).read_text(encoding="utf-8"))
+    assert stored["data"]["train_programs"] == 850_000
+    with open(SCALE_DIR / METRICS_FILE, encoding="utf-8", newline="") as file:
+        rows = list(csv.DictReader(file))
+    best = max(float(row["program_accuracy"]) for row in rows)
+    assert best == pytest.approx(load_checkpoint(SCALE_DIR)["metrics"]["program_accuracy"])
+    assert best >= 0.97  # the target, on its 5,000 validation programs
+
+
+def test_the_1m_models_training_run_is_committed_resumable() -> None:
+    # `karel train-vae --out checkpoints/vae/hprl-64-1m --resume` continues it: its last.pt
+    # holds the optimiser, the scheduler, the eps generator and the position in the epoch,
+    # and the shipped model is that run's best checkpoint.
+    last = load_checkpoint(SCALE_RUN / LAST_FILE)
+    assert {"optimizer", "scheduler", "generator", "epoch", "step"} <= set(last)
+    assert last["data"] == {
+        "directory": "data/hprl-1m", "train_programs": 850_000, "validation_programs": 5000
+    }
+    assert len(last["history"]) == last["epoch"] >= 1
+    assert (SCALE_RUN / MODEL_FILE).read_bytes() == (SCALE_DIR / MODEL_FILE).read_bytes()
+    shipped_metrics = (SCALE_DIR / METRICS_FILE).read_text(encoding="utf-8")
+    assert (SCALE_RUN / METRICS_FILE).read_text(encoding="utf-8") == shipped_metrics
+
+
+def test_the_1m_model_reconstructs_fresh_dataset_programs(tmp_path: Path) -> None:
+    generate_dataset(DatasetConfig(n=200, seed=20261213, chunk_size=200), tmp_path, progress=False)
+    data, semantics = load_split(str(tmp_path), "train")
+    metrics = reconstruction_metrics(load_model(SCALE_DIR), data, semantics, TrainConfig())
+    assert metrics.program_accuracy >= SCALE_FLOOR
     assert metrics.execution_accuracy >= metrics.program_accuracy

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +14,7 @@ import torch
 
 from karel_cli import main
 from karel_lang.interpreter import run_batch
+from karel_lang.interrupts import Interrupted
 from karel_lang.vocab import decode
 from synth.dataset import DatasetConfig, generate_dataset
 from synth.dataset.loader import open_dataset
@@ -159,6 +162,40 @@ def test_train_writes_files_and_resume_equals_uninterrupted(tmp_path: Path, spli
     changed = TrainConfig(epochs=3, batch_size=4, seed=2, threads=1)
     with pytest.raises(CheckpointError, match="other settings"):
         train_vae(splits, tmp_path / "split", model_config, changed, resume=True, progress=False)
+
+
+def test_a_signal_stops_training_after_its_step_and_loses_nothing(
+    tmp_path: Path, splits: Splits, monkeypatch
+) -> None:
+    # SIGINT arrives in the middle of the fifth step (second epoch): that step finishes, last.pt
+    # is saved after it, and the resumed run ends where an uninterrupted one does.
+    import synth.vae.train as train_module
+
+    model_config = ModelConfig(**_SMALL)
+    config = TrainConfig(epochs=2, batch_size=8, seed=2, threads=1)
+    whole = train_vae(splits, tmp_path / "whole", model_config, config, progress=False,
+                      log=lambda _: None)  # fmt: skip
+    original = train_module.step_gradients
+    calls = []
+
+    def signalled(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 5:
+            os.kill(os.getpid(), signal.SIGINT)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "step_gradients", signalled)
+    with pytest.raises(Interrupted):
+        train_vae(splits, tmp_path / "split", model_config, config, progress=False,
+                  log=lambda _: None)  # fmt: skip
+    stored = load_checkpoint(tmp_path / "split" / LAST_FILE)
+    assert (stored["epoch"], stored["step"]) == (1, 2) and len(calls) == 5
+    monkeypatch.setattr(train_module, "step_gradients", original)
+    rest = train_vae(splits, tmp_path / "split", model_config, config, resume=True,
+                     progress=False, log=lambda _: None)  # fmt: skip
+    assert rest.epochs_done == 2 and rest.best_epoch == whole.best_epoch
+    a, b = _weights(tmp_path / "whole" / LAST_FILE), _weights(tmp_path / "split" / LAST_FILE)
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_cli_trains_and_refuses_to_overwrite(tmp_path: Path, dataset_dir: str, capsys) -> None:
