@@ -18,10 +18,13 @@ Recipes (throughput: `benchmarks/vae.py`; about 290-420 programs/s on one core o
     karel train-vae --data data/hprl-200k --out models/hprl-64 --latent 64 --epochs 5 \
         --validation-programs 5000 --threads 1
 
-    # HPRL's full training: 1M programs (850k train), 30 epochs (~24 h of one CPU core at the
-    # benchmark's rate; on a GPU add --device cuda)
-    karel dataset --n 1000000 --out data/hprl-1m --workers 16
-    karel train-vae --data data/hprl-1m --out models/hprl-64-1m --latent 64 --epochs 30
+    # HPRL's full training, the shipped hprl-64-1m: 1M programs (850k train), 30 epochs
+    # (about 600 programs/s on one core, so ~11 h; 12.7 GB of memory; on a GPU add
+    # --device cuda); the run is committed in checkpoints/, continue it with --resume
+    karel dataset --n 1000000 --out data/hprl-1m --workers 2
+    karel train-vae --data data/hprl-1m --out checkpoints/vae/hprl-64-1m --latent 64 \
+        --epochs 30 --validation-programs 5000 --threads 1
+    karel train-vae --out checkpoints/vae/hprl-64-1m --resume
 
     # LEAPS's VAE (no compression, 256-d latent; see `--preset`), for `karel search --method
     # cem --model models/leaps`

@@ -96,7 +96,14 @@ def files(tmp_path_factory) -> dict[str, list[str]]:
     inputs.append(str(root / "missing.karel"))
     outputs_root = root / "outputs"
     outputs_root.mkdir()
-    return {"inputs": inputs, "outputs_root": [str(outputs_root)], "root": [str(root)]}
+    # Every case runs in here: outputs with a default relative path (`experiment report`'s
+    # `report/`, ...) must not land in the checkout the tests run from.
+    working = root / "cwd"
+    working.mkdir()
+    return {
+        "inputs": inputs, "outputs_root": [str(outputs_root)], "root": [str(root)],
+        "cwd": [str(working)],
+    }  # fmt: skip
 
 
 def _value_for(action: argparse.Action, data, files: dict[str, list[str]]) -> str:
@@ -161,8 +168,9 @@ def _on_alarm(signum, frame):
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
 )
 @given(command=st.sampled_from(sorted(SUBCOMMANDS)), data=st.data())
-def test_no_traceback_no_hang(command: str, data, files, capsys) -> None:
+def test_no_traceback_no_hang(command: str, data, files, capsys, monkeypatch) -> None:
     argv, positionals = _argv(command, data, files)
+    monkeypatch.chdir(files["cwd"][0])
     if "--workers" in argv:  # worker pools are tested elsewhere; one process keeps this fast
         argv[argv.index("--workers") + 1] = "1"
     previous = signal.signal(signal.SIGALRM, _on_alarm)
@@ -176,8 +184,9 @@ def test_no_traceback_no_hang(command: str, data, files, capsys) -> None:
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
-        shutil.rmtree(files["outputs_root"][0], ignore_errors=True)
-        Path(files["outputs_root"][0]).mkdir(exist_ok=True)
+        for folder in (files["outputs_root"][0], files["cwd"][0]):
+            shutil.rmtree(folder, ignore_errors=True)
+            Path(folder).mkdir(exist_ok=True)
     captured = capsys.readouterr()
     if os.environ.get("KAREL_FUZZ_LOG"):
         with open(os.environ["KAREL_FUZZ_LOG"], "a") as log:

@@ -118,7 +118,7 @@ def test_the_shipped_leaps_model_reconstructs_fresh_dataset_programs(tmp_path: P
 
 SCALE_DIR = DEFAULT_MODEL_DIR.parent / "hprl-64-1m"
 SCALE_RUN = Path(__file__).resolve().parents[2] / "checkpoints" / "vae" / "hprl-64-1m"
-SCALE_FLOOR = 0.9  # see test_the_1m_model_reconstructs_fresh_dataset_programs
+SCALE_FLOOR = 0.9  # measured 0.924 (157 of 170) on these programs; 98.2% on its validation split
 
 
 def test_the_1m_model_is_hprls_64d_model_trained_on_a_million_programs() -> None:
@@ -142,7 +142,9 @@ def test_the_1m_models_training_run_is_committed_resumable() -> None:
     last = load_checkpoint(SCALE_RUN / LAST_FILE)
     assert {"optimizer", "scheduler", "generator", "epoch", "step"} <= set(last)
     assert last["data"] == {
-        "directory": "data/hprl-1m", "train_programs": 850_000, "validation_programs": 5000
+        "directory": "data/hprl-1m",
+        "train_programs": 850_000,
+        "validation_programs": 5000,
     }
     assert len(last["history"]) == last["epoch"] >= 1
     assert (SCALE_RUN / MODEL_FILE).read_bytes() == (SCALE_DIR / MODEL_FILE).read_bytes()
