@@ -33,6 +33,15 @@ def model():
     return load_model(DEFAULT_MODEL_DIR)
 
 
+@pytest.fixture(scope="module")
+def fresh_programs(tmp_path_factory: pytest.TempPathFactory):
+    """170 programs of the training distribution from another generator seed (the train split
+    of a 200-program dataset), with their demonstration rules: no shipped model has seen them."""
+    directory = tmp_path_factory.mktemp("fresh-programs")
+    generate_dataset(DatasetConfig(n=200, seed=20261213, chunk_size=200), directory, progress=False)
+    return load_split(str(directory), "train")
+
+
 def test_the_shipped_model_is_the_64d_hprl_model_of_this_grammar(model) -> None:
     payload = load_checkpoint(DEFAULT_MODEL_DIR)
     assert payload["model_config"]["grammar_version"] == GRAMMAR_VERSION
@@ -46,11 +55,10 @@ def test_the_shipped_model_is_the_64d_hprl_model_of_this_grammar(model) -> None:
     assert best == pytest.approx(payload["metrics"]["program_accuracy"])
 
 
-def test_the_shipped_model_reconstructs_fresh_dataset_programs(model, tmp_path: Path) -> None:
+def test_the_shipped_model_reconstructs_fresh_dataset_programs(model, fresh_programs) -> None:
     # Programs of the training distribution it has not seen (another generator seed); the
     # shipped model measured 89.8% / 91.9% on its 5,000 validation programs.
-    generate_dataset(DatasetConfig(n=200, seed=20261213, chunk_size=200), tmp_path, progress=False)
-    data, semantics = load_split(str(tmp_path), "train")
+    data, semantics = fresh_programs
     metrics = reconstruction_metrics(model, data, semantics, TrainConfig())
     assert metrics.programs == 170
     assert metrics.program_accuracy >= 0.75
@@ -107,9 +115,8 @@ def test_the_shipped_leaps_model_is_leapss_256d_model_without_compression() -> N
     assert best == pytest.approx(load_checkpoint(LEAPS_DIR)["metrics"]["program_accuracy"])
 
 
-def test_the_shipped_leaps_model_reconstructs_fresh_dataset_programs(tmp_path: Path) -> None:
-    generate_dataset(DatasetConfig(n=200, seed=20261213, chunk_size=200), tmp_path, progress=False)
-    data, semantics = load_split(str(tmp_path), "train")
+def test_the_shipped_leaps_model_reconstructs_fresh_dataset_programs(fresh_programs) -> None:
+    data, semantics = fresh_programs
     leaps = load_model(LEAPS_DIR)
     metrics = reconstruction_metrics(leaps, data, semantics, TrainConfig())
     assert metrics.program_accuracy >= LEAPS_FLOOR
@@ -152,9 +159,8 @@ def test_the_1m_models_training_run_is_committed_resumable() -> None:
     assert (SCALE_RUN / METRICS_FILE).read_text(encoding="utf-8") == shipped_metrics
 
 
-def test_the_1m_model_reconstructs_fresh_dataset_programs(tmp_path: Path) -> None:
-    generate_dataset(DatasetConfig(n=200, seed=20261213, chunk_size=200), tmp_path, progress=False)
-    data, semantics = load_split(str(tmp_path), "train")
+def test_the_1m_model_reconstructs_fresh_dataset_programs(fresh_programs) -> None:
+    data, semantics = fresh_programs
     metrics = reconstruction_metrics(load_model(SCALE_DIR), data, semantics, TrainConfig())
     assert metrics.program_accuracy >= SCALE_FLOOR
     assert metrics.execution_accuracy >= metrics.program_accuracy
