@@ -125,7 +125,7 @@ def test_the_shipped_leaps_model_reconstructs_fresh_dataset_programs(fresh_progr
 
 SCALE_DIR = DEFAULT_MODEL_DIR.parent / "hprl-64-1m"
 SCALE_RUN = Path(__file__).resolve().parents[2] / "checkpoints" / "vae" / "hprl-64-1m"
-SCALE_FLOOR = 0.9  # measured 0.924 (157 of 170) on these programs; 98.2% on its validation split
+SCALE_FLOOR = 0.9  # measured 0.971 (165 of 170) on these programs; 98.5% on its validation split
 
 
 def test_the_1m_model_is_hprls_64d_model_trained_on_a_million_programs() -> None:
