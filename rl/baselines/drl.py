@@ -10,10 +10,11 @@ step trains one rollout; every `--eval-every` steps, and after the last rollout,
 deterministic policy plays the suite's evaluation configurations, and that return is the
 run's point on the learning curve (`report.curve`: environment steps -> training and
 evaluation return). `best_return` is the best evaluation return, and `best_policy.zip` (an SB3
-archive: `PPO.load`, `RecurrentPPO.load`) the policy that reached it; `final_policy.zip` is
-the policy at the end. As every method here, a run stops early once its policy reaches the
-task's maximum return on every evaluation configuration. The budget rounds up to whole
-rollouts.
+archive: `PPO.load`, `RecurrentPPO.load`; without the optimizer's state) the policy that
+reached it; `final_policy.zip` is the policy at the end, written only when it is not the best
+one (`report.final_policy` names the file). As every method here, a run stops early once its
+policy reaches the task's maximum return on every evaluation configuration. The budget rounds
+up to whole rollouts.
 
 Checkpoints: the agent's training state, the environments (episodes in progress and their
 generators), the curve and the best parameters go to `drl-<n>.pt` in the run directory (the
@@ -116,13 +117,18 @@ class _DeepRLStrategy(Strategy):
 
     def report(self) -> dict[str, Any]:
         trainer = self.trainer
+        final: str | None = None
         if self.workdir is not None:
-            trainer.save_policy(Path(self.workdir) / FINAL_POLICY)
+            # A run that ends on its best evaluation (every run that solves its task) has
+            # one policy: the report names best_policy.zip twice instead of storing a copy.
+            final = BEST_POLICY if trainer.best_is_current() else FINAL_POLICY
+            if final == FINAL_POLICY:
+                trainer.save_policy(Path(self.workdir) / FINAL_POLICY)
         curve = trainer.curve
         return {
             "budget_unit": "env steps",
             "policy": BEST_POLICY if self.workdir is not None else None,
-            "final_policy": FINAL_POLICY if self.workdir is not None else None,
+            "final_policy": final,
             "observation": self.observation + (" + previous action" * self._previous_action()),
             "curve": trainer.curve_json(),
             "eval_policy": self.config.eval_policy,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import time
+from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -132,10 +133,31 @@ class PolicyTrainer:
 
     def save_policy(self, path: Path) -> None:
         """The current policy as an SB3 archive (`PPO.load` / `RecurrentPPO.load` reads it),
-        written through a temporary file."""
+        written through a temporary file, without the optimizer's moments.
+
+        Adam's two moment estimates are twice the policy's size, and a saved policy is read
+        to act or to be distilled, never to continue training (the checkpoints do that), so
+        the archive holds an empty optimizer state: a third of the size, and `load` still
+        works (Adam builds its state on its first step)."""
         temporary = path.with_name(path.stem + ".tmp.zip")
-        self.model.save(temporary)
+        optimizer = self.model.policy.optimizer
+        moments = optimizer.state
+        optimizer.state = defaultdict(dict)
+        try:
+            self.model.save(temporary)
+        finally:
+            optimizer.state = moments
         temporary.replace(path)
+
+    def best_is_current(self) -> bool:
+        """Whether the best evaluated parameters are the model's current ones."""
+        best = self.best_parameters
+        current = self.model.policy.state_dict()
+        return (
+            best is not None
+            and best.keys() == current.keys()
+            and all(torch.equal(best[name], current[name]) for name in current)
+        )
 
     def steps_per_second(self, clock: str = "wall") -> float | None:
         """Environment steps per second of training (rollouts and updates, no evaluation),

@@ -7,8 +7,10 @@ import json
 
 import numpy as np
 import pytest
+import torch
 from sb3_contrib import RecurrentPPO
 from stable_baselines3 import PPO
+from stable_baselines3.common.save_util import load_from_zip_file
 
 from karel_cli import main
 from karel_lang.errors import KarelValueError
@@ -59,6 +61,15 @@ def test_search_writes_the_result_curve_and_the_policy(tmp_path, method, policy_
     task = get_task("Harvester", "hprl")
     returns = policy_returns(model_act(model), task, task.default_seeds, observation)
     assert float(np.mean(returns)) == pytest.approx(result["best_return"], abs=1e-12)
+    # The archive leaves out Adam's moments (a saved policy acts; checkpoints train).
+    _, params, _ = load_from_zip_file(out / report["policy"], device="cpu")
+    assert params["policy.optimizer"]["state"] == {}
+    # The final policy is its own file only when it is not the best one.
+    final = policy_type.load(out / report["final_policy"], device="cpu")
+    finals, bests = final.policy.state_dict(), model.policy.state_dict()
+    same = all(torch.equal(finals[name], bests[name]) for name in bests)
+    assert same == (report["final_policy"] == report["policy"])
+    assert (out / "final_policy.zip").exists() == (not same)
 
 
 @pytest.mark.parametrize("method", ["drl", "drl-abs"])
