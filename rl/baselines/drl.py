@@ -11,10 +11,11 @@ deterministic policy plays the suite's evaluation configurations, and that retur
 run's point on the learning curve (`report.curve`: environment steps -> training and
 evaluation return). `best_return` is the best evaluation return, and `best_policy.zip` (an SB3
 archive: `PPO.load`, `RecurrentPPO.load`; without the optimizer's state) the policy that
-reached it; `final_policy.zip` is the policy at the end, written only when it is not the best
-one (`report.final_policy` names the file). As every method here, a run stops early once its
-policy reaches the task's maximum return on every evaluation configuration. The budget rounds
-up to whole rollouts.
+reached it (1.3 MB for `drl` on Maze's grid, 5.4 MB on CleanHouse's). `final_policy.zip`, the
+policy at the end, is written with `--save-final` when it is not the best one;
+`report.final_policy` names the file that holds it (None: not kept). As every method here, a
+run stops early once its policy reaches the task's maximum return on every evaluation
+configuration. The budget rounds up to whole rollouts.
 
 Checkpoints: the agent's training state, the environments (episodes in progress and their
 generators), the curve and the best parameters go to `drl-<n>.pt` in the run directory (the
@@ -56,6 +57,10 @@ class _Common:
     eval_policy: str = option(
         "deterministic", "the policy whose evaluation return the run scores: deterministic "
         "(most likely action) or stochastic (sampled, fixed seed); the curve has both",
+    )  # fmt: skip
+    save_final: bool = option(
+        False, "also write the policy at the end of the run, final_policy.zip, when it is not "
+        "the best one (best_policy.zip is always written)",
     )  # fmt: skip
     threads: int = option(1, "torch threads", minimum=1)
     tensorboard: str = option("", "directory for SB3's tensorboard log (empty: none)")
@@ -121,8 +126,10 @@ class _DeepRLStrategy(Strategy):
         if self.workdir is not None:
             # A run that ends on its best evaluation (every run that solves its task) has
             # one policy: the report names best_policy.zip twice instead of storing a copy.
-            final = BEST_POLICY if trainer.best_is_current() else FINAL_POLICY
-            if final == FINAL_POLICY:
+            if trainer.best_is_current():
+                final = BEST_POLICY
+            elif self.config.save_final:
+                final = FINAL_POLICY
                 trainer.save_policy(Path(self.workdir) / FINAL_POLICY)
         curve = trainer.curve
         return {

@@ -43,7 +43,7 @@ def test_search_writes_the_result_curve_and_the_policy(tmp_path, method, policy_
     code = main(
         ["search", "--task", "Harvester", "--method", method, "--budget", "2048", "--seed",
          "0", "--out", str(out), "--no-progress", "--json", "--agent-preset", "fast",
-         "--n-envs", "16", "--eval-every", "1024"]
+         "--n-envs", "16", "--eval-every", "1024", "--save-final"]
     )  # fmt: skip
     assert code == 0
     result = json.loads((out / "result.json").read_text())
@@ -64,12 +64,32 @@ def test_search_writes_the_result_curve_and_the_policy(tmp_path, method, policy_
     # The archive leaves out Adam's moments (a saved policy acts; checkpoints train).
     _, params, _ = load_from_zip_file(out / report["policy"], device="cpu")
     assert params["policy.optimizer"]["state"] == {}
-    # The final policy is its own file only when it is not the best one.
+    # --save-final: the final policy is its own file only when it is not the best one.
     final = policy_type.load(out / report["final_policy"], device="cpu")
     finals, bests = final.policy.state_dict(), model.policy.state_dict()
     same = all(torch.equal(finals[name], bests[name]) for name in bests)
     assert same == (report["final_policy"] == report["policy"])
     assert (out / "final_policy.zip").exists() == (not same)
+
+
+def test_the_final_policy_is_kept_only_when_asked(tmp_path):
+    # Harvester seed 0: the second evaluation does not beat the first, so the best policy is
+    # the first one and the final policy another; without --save-final only the best is kept.
+    out = tmp_path / "run"
+    args = ["search", "--task", "Harvester", "--method", "drl", "--budget", "2048", "--seed",
+            "0", "--no-progress", "--json", "--agent-preset", "fast", "--n-envs", "16",
+            "--eval-every", "1024"]  # fmt: skip
+    assert main([*args, "--out", str(out)]) == 0
+    report = json.loads((out / "result.json").read_text())["report"]
+    curve = [p["evaluation_return"] for p in report["curve"]]
+    assert curve[1] <= curve[0]
+    assert report["final_policy"] is None and not (out / "final_policy.zip").exists()
+    kept = tmp_path / "kept"
+    assert main([*args, "--out", str(kept), "--save-final"]) == 0
+    assert json.loads((kept / "result.json").read_text())["report"]["final_policy"] == (
+        "final_policy.zip"
+    )
+    assert PPO.load(kept / "final_policy.zip", device="cpu") is not None
 
 
 @pytest.mark.parametrize("method", ["drl", "drl-abs"])
