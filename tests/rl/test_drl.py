@@ -74,22 +74,19 @@ def test_search_writes_the_result_curve_and_the_policy(tmp_path, method, policy_
 
 def test_the_final_policy_is_kept_only_when_asked(tmp_path):
     # Harvester seed 0: the second evaluation does not beat the first, so the best policy is
-    # the first one and the final policy another; without --save-final only the best is kept.
+    # the first one and the final policy another; without --save-final only the best is kept
+    # (the run above, with --save-final, writes final_policy.zip).
     out = tmp_path / "run"
-    args = ["search", "--task", "Harvester", "--method", "drl", "--budget", "2048", "--seed",
-            "0", "--no-progress", "--json", "--agent-preset", "fast", "--n-envs", "16",
-            "--eval-every", "1024"]  # fmt: skip
-    assert main([*args, "--out", str(out)]) == 0
+    code = main(
+        ["search", "--task", "Harvester", "--method", "drl", "--budget", "2048", "--seed",
+         "0", "--out", str(out), "--no-progress", "--json", "--agent-preset", "fast",
+         "--n-envs", "16", "--eval-every", "1024"]
+    )  # fmt: skip
+    assert code == 0
     report = json.loads((out / "result.json").read_text())["report"]
     curve = [p["evaluation_return"] for p in report["curve"]]
     assert curve[1] <= curve[0]
     assert report["final_policy"] is None and not (out / "final_policy.zip").exists()
-    kept = tmp_path / "kept"
-    assert main([*args, "--out", str(kept), "--save-final"]) == 0
-    assert json.loads((kept / "result.json").read_text())["report"]["final_policy"] == (
-        "final_policy.zip"
-    )
-    assert PPO.load(kept / "final_policy.zip", device="cpu") is not None
 
 
 @pytest.mark.parametrize("method", ["drl", "drl-abs"])
