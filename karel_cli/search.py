@@ -252,6 +252,11 @@ def _cmd_search(args: argparse.Namespace) -> int:
                 from rl.baselines.drl import BEST_POLICY
 
                 print(f"(a policy, not a program: {BEST_POLICY} in the run folder with --out)")
+            elif (result.get("config") or {}).get("observation") == "state":
+                print(
+                    "(a closed-loop policy: one composed program per evaluation "
+                    "configuration, in policy-programs.txt in the run folder with --out)"
+                )
             else:
                 print("(no program evaluated)")
         solved = result["evaluations_to_solve"]

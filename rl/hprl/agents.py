@@ -198,6 +198,15 @@ class PPOSettings:
     mean_bound: float | None = None
     """None: the Gaussian's mean is the linear head's output (HPRL, SB3). A number b: the mean
     is b * tanh(head output), so it cannot drift to where tanh(sample) is saturated."""
+    log_std_final: float | None = None
+    """None: the log-std starts at `log_std_init` and is learned or fixed (`learn_log_std`). A
+    number: the log-std is not learned; it falls linearly from `log_std_init` to this value
+    over the first `log_std_decay_steps` macro steps and then stays there (`scheduled_log_std`).
+    Why: a wide Gaussian explores, but PPO maximises the return of its samples, and around a
+    program whose latent basin is narrower than sigma that return is low: a broad basin of
+    mediocre programs wins over a sharp solving one (README, "A narrow solution")."""
+    log_std_decay_steps: int = 1_000_000
+    """Macro steps over which a scheduled log-std reaches `log_std_final`."""
 
     def for_task(self, task: str) -> PPOSettings:
         """OneStroke takes its own entropy coefficient."""
@@ -328,9 +337,26 @@ def _algorithm(*, recurrent: bool, authors: bool) -> type:
 
 def _fix_log_std(model: Any, settings: PPOSettings) -> Any:
     """Freeze the log-std when the preset says so (Adam skips a parameter without gradient)."""
-    if not settings.learn_log_std:
+    if not settings.learn_log_std or settings.log_std_final is not None:
         model.policy.log_std.requires_grad_(False)
     return model
+
+
+def scheduled_log_std(settings: PPOSettings, macro_steps: int) -> float | None:
+    """The log-std a scheduled preset sets after `macro_steps` (None: not scheduled)."""
+    if settings.log_std_final is None:
+        return None
+    fraction = min(1.0, macro_steps / max(1, settings.log_std_decay_steps))
+    return settings.log_std_init + fraction * (settings.log_std_final - settings.log_std_init)
+
+
+def apply_log_std_schedule(model: Any, settings: PPOSettings) -> None:
+    """Set every dimension of the policy's log-std to the schedule's value for the macro steps
+    trained so far (called before each rollout chunk; a resumed run recomputes the same one)."""
+    value = scheduled_log_std(settings, int(model.num_timesteps))
+    if value is not None:
+        with torch.no_grad():
+            model.policy.log_std.fill_(value)
 
 
 def make_sac(env: Any, settings: SACSettings, *, seed: int, **kwargs: Any):

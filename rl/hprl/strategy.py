@@ -42,7 +42,14 @@ from karel_lang.errors import KarelError
 from karel_lang.fileio import atomic_write_text
 from karel_lang.printer import to_line
 from rl.evaluate import Evaluator, evaluate, mean_left_to_right
-from rl.hprl.agents import PPO_PRESETS, SAC_PRESETS, make_ppo, make_sac, preset
+from rl.hprl.agents import (
+    PPO_PRESETS,
+    SAC_PRESETS,
+    apply_log_std_schedule,
+    make_ppo,
+    make_sac,
+    preset,
+)
 from rl.hprl.config import INVALID_REWARD, MetaEnvConfig
 from rl.hprl.decoders import VaeDecoder, as_program
 from rl.hprl.meta_env import MetaBatch, MetaVecEnv, composed_program
@@ -297,6 +304,11 @@ class HprlPPO(_HprlStrategy):
     def _chunk(self) -> int:
         settings = self._settings()
         return settings.n_steps * settings.n_envs
+
+    def step(self) -> None:
+        # One chunk is one rollout, so a scheduled log-std is constant within each rollout.
+        apply_log_std_schedule(self.model, self._settings())
+        super().step()
 
 
 class HprlSAC(_HprlStrategy):

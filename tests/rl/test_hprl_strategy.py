@@ -145,6 +145,16 @@ def test_state_observation_scores_each_configuration_and_resumes(tmp_path):
     assert (tmp_path / "whole" / "policy-programs.txt").read_text().count("\n") == 11
 
 
+def test_a_state_run_on_the_command_line_says_where_its_programs_are(tmp_path, capsys):
+    code = main(
+        ["search", "--task", "Harvester", "--method", "hprl-ppo", "--observation", "state",
+         "--budget", str(CHUNK), "--seed", "0", "--out", str(tmp_path / "run"), "--no-progress"]
+    )  # fmt: skip
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "policy-programs.txt" in printed and "no program evaluated" not in printed
+
+
 def test_tensorboard_logs_through_sb3s_logger(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
