@@ -202,9 +202,11 @@ class PPOSettings:
     """None: the log-std starts at `log_std_init` and is learned or fixed (`learn_log_std`). A
     number: the log-std is not learned; it falls linearly from `log_std_init` to this value
     over the first `log_std_decay_steps` macro steps and then stays there (`scheduled_log_std`).
-    Why: a wide Gaussian explores, but PPO maximises the return of its samples, and around a
-    program whose latent basin is narrower than sigma that return is low: a broad basin of
-    mediocre programs wins over a sharp solving one (README, "A narrow solution")."""
+    Why try it: a wide Gaussian explores, but PPO maximises the return of its samples, and
+    around a program whose latent basin is narrower than sigma that return is low, so a broad
+    basin of mediocre programs wins over a sharp solving one. On TopOff's pilots (204,800
+    macro steps, seeds 0 and 1) it did no better than `default` (README, "TopOff: how narrow a
+    solution is"); no preset uses it."""
     log_std_decay_steps: int = 1_000_000
     """Macro steps over which a scheduled log-std reaches `log_std_final`."""
 
