@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections import Counter
+from pathlib import Path
 
 from tqdm import tqdm
 
@@ -155,7 +156,11 @@ def _cmd_merge(args: argparse.Namespace) -> int:
                      "that run (Ctrl-C saves a checkpoint) and merge again: "
                      + ", ".join(report.running))  # fmt: skip
     for name in report.differing_experiments:
-        lines.append(f"experiments/{name} differs between the stores: {args.into}'s is kept")
+        # The report lays its tables out from the store's copy: a stale one hides new entries.
+        lines.append(f"experiments/{name} differs between the stores: {args.into}'s is kept; "
+                     f"if {args.source}'s is the newer, copy it over (cp "
+                     f"{Path(args.source) / 'experiments' / name} "
+                     f"{Path(args.into) / 'experiments' / name}) before the report")  # fmt: skip
     for line in lines:
         print(line, file=sys.stderr)
     return EXIT_OK

@@ -124,6 +124,18 @@ def test_differing_experiment_files_are_kept_and_reported(tmp_path):
     assert 'seeds = "0-4"' in (target.root / "experiments" / "tiny.toml").read_text()
 
 
+def test_the_command_says_how_to_take_the_sources_experiment_file(tmp_path, capsys):
+    source, target = Store(tmp_path / "a"), Store(tmp_path / "b")
+    source.save_experiment(parse_experiment(TINY))
+    target.save_experiment(parse_experiment(TINY.replace('seeds = "0-2"', 'seeds = "0-4"')))
+    source.cells_dir.mkdir(parents=True)
+    assert main(["experiment", "merge", str(source.root), "--into", str(target.root)]) == 0
+    err = capsys.readouterr().err
+    copies = [store.root / "experiments" / "tiny.toml" for store in (source, target)]
+    newer = f"cp {copies[0]} {copies[1]}"
+    assert "experiments/tiny.toml differs between the stores" in err and newer in err
+
+
 def test_the_command_lists_what_it_merged_and_what_it_left(cells, tmp_path, capsys):
     source, target = Store(tmp_path / "a"), tmp_path / "b"
     run_cells(source, [cells[0]], OPTIONS)
