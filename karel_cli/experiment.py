@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import sys
 from collections import Counter
-from pathlib import Path
 
 from tqdm import tqdm
 
@@ -133,10 +132,10 @@ def _cmd_merge(args: argparse.Namespace) -> int:
     from rl.experiments import Store
     from rl.experiments.merge import merge_stores
 
-    source = Store(args.source)
+    source, target = Store(args.source), Store(args.into)
     if not source.cells_dir.is_dir():
         raise KarelError(f"{source.root}: no results store here (no cells/ folder)")
-    report = merge_stores(source, Store(args.into), interrupted=args.interrupted)
+    report = merge_stores(source, target, interrupted=args.interrupted)
     for cell_id in report.done:
         print(f"done         {cell_id}")
     for cell_id in report.interrupted:
@@ -159,8 +158,8 @@ def _cmd_merge(args: argparse.Namespace) -> int:
         # The report lays its tables out from the store's copy: a stale one hides new entries.
         lines.append(f"experiments/{name} differs between the stores: {args.into}'s is kept; "
                      f"if {args.source}'s is the newer, copy it over (cp "
-                     f"{Path(args.source) / 'experiments' / name} "
-                     f"{Path(args.into) / 'experiments' / name}) before the report")  # fmt: skip
+                     f"{source.experiments_dir / name} {target.experiments_dir / name}) "
+                     "before the report")  # fmt: skip
     for line in lines:
         print(line, file=sys.stderr)
     return EXIT_OK

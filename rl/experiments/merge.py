@@ -78,7 +78,7 @@ def merge_stores(source: Store, target: Store, *, interrupted: bool = False) -> 
             continue
         _copy_cell(folder, target.cell_dir(cell_id), done=state == CellState.DONE)
         (report.done if state == CellState.DONE else report.interrupted).append(cell_id)
-    _merge_experiments(source.root / "experiments", target.root / "experiments", report)
+    _merge_experiments(source.experiments_dir, target.experiments_dir, report)
     target.reindex()
     return report
 

@@ -174,6 +174,10 @@ class Store:
     def cells_dir(self) -> Path:
         return self.root / "cells"
 
+    @property
+    def experiments_dir(self) -> Path:
+        return self.root / "experiments"
+
     def cell_dir(self, cell_id: str) -> Path:
         return self.cells_dir / cell_id
 
@@ -239,14 +243,13 @@ class Store:
 
     def save_experiment(self, experiment: Experiment) -> None:
         """Keep the experiment file in the store: the report lays its tables out from it."""
-        path = self.root / "experiments" / f"{experiment.name}.toml"
+        path = self.experiments_dir / f"{experiment.name}.toml"
         atomic_write_text(path, experiment.source)
 
     def experiments(self) -> list[Experiment]:
-        folder = self.root / "experiments"
-        if not folder.is_dir():
+        if not self.experiments_dir.is_dir():
             return []
-        found = [load_experiment(path) for path in folder.glob("*.toml")]
+        found = [load_experiment(path) for path in self.experiments_dir.glob("*.toml")]
         return sorted(found, key=lambda experiment: (experiment.order, experiment.name))
 
     # -- the index --------------------------------------------------------------------------

@@ -114,25 +114,17 @@ def test_running_cells_are_left_out_on_either_side(cells, tmp_path):
     assert target.read_done(second.id) is None
 
 
-def test_differing_experiment_files_are_kept_and_reported(tmp_path):
+def test_differing_experiment_files_are_kept_and_reported(tmp_path, capsys):
     source, target = Store(tmp_path / "a"), Store(tmp_path / "b")
     source.save_experiment(parse_experiment(TINY))
     target.save_experiment(parse_experiment(TINY.replace('seeds = "0-2"', 'seeds = "0-4"')))
     source.cells_dir.mkdir(parents=True)
     report = merge_stores(source, target)
     assert report.differing_experiments == ["tiny.toml"] and report.experiments == []
-    assert 'seeds = "0-4"' in (target.root / "experiments" / "tiny.toml").read_text()
-
-
-def test_the_command_says_how_to_take_the_sources_experiment_file(tmp_path, capsys):
-    source, target = Store(tmp_path / "a"), Store(tmp_path / "b")
-    source.save_experiment(parse_experiment(TINY))
-    target.save_experiment(parse_experiment(TINY.replace('seeds = "0-2"', 'seeds = "0-4"')))
-    source.cells_dir.mkdir(parents=True)
+    assert 'seeds = "0-4"' in (target.experiments_dir / "tiny.toml").read_text()
     assert main(["experiment", "merge", str(source.root), "--into", str(target.root)]) == 0
     err = capsys.readouterr().err
-    copies = [store.root / "experiments" / "tiny.toml" for store in (source, target)]
-    newer = f"cp {copies[0]} {copies[1]}"
+    newer = f"cp {source.experiments_dir / 'tiny.toml'} {target.experiments_dir / 'tiny.toml'}"
     assert "experiments/tiny.toml differs between the stores" in err and newer in err
 
 
