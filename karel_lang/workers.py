@@ -136,18 +136,21 @@ def _raise_interrupted(signum: int, frame: FrameType | None) -> None:
 
 @contextmanager
 def worker_pool(workers: int) -> Iterator[WorkerPool]:
-    """A `WorkerPool` of `workers` processes for the block. Inside it SIGTERM of the driver
-    raises `Interrupted` as Ctrl-C raises KeyboardInterrupt; either one leaving the block stops
-    the workers' jobs cleanly (each saves its checkpoint) before it propagates."""
+    """A `WorkerPool` of `workers` processes for the block. Inside it SIGINT and SIGTERM of
+    the driver raise `Interrupted`; leaving the block so stops the workers' jobs cleanly (each
+    saves its checkpoint) before it propagates. SIGINT is handled even when the driver
+    inherited it ignored (a command a script starts in the background): `kill -INT PID` then
+    stops it as it stops `karel search`, whose loop handles both signals the same way."""
     pool = WorkerPool(workers)
     in_main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _raise_interrupted) if in_main_thread else None
+    signals = (signal.SIGINT, signal.SIGTERM) if in_main_thread else ()
+    previous = {signum: signal.signal(signum, _raise_interrupted) for signum in signals}
     try:
         yield pool
     except KeyboardInterrupt:
         pool.stop()
         raise
     finally:
-        if in_main_thread:
-            signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
         pool.shutdown()

@@ -205,22 +205,34 @@ budget = 1000000
 """
 
 
-def _sigint_as_in_a_terminal() -> None:
-    """The command's SIGINT disposition, set in the child before it starts (`preexec_fn`).
+def _sigint_ignored() -> None:
+    """`preexec_fn`: start the command with SIGINT ignored, as a shell without job control
+    (a script's `karel ... &`) starts a background command; Python then installs no
+    KeyboardInterrupt handler of its own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
-    A shell without job control starts background commands with SIGINT ignored, and Python
-    then installs no KeyboardInterrupt handler; the command gets SIGINT's default, as a
-    terminal's foreground job has, however the tests were launched."""
+
+def _sigint_as_in_a_terminal() -> None:
+    """`preexec_fn`: SIGINT's default, as a terminal's foreground job has it, however the tests
+    were launched."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize(
+    ("signum", "start"),
+    [
+        (signal.SIGINT, _sigint_as_in_a_terminal),
+        (signal.SIGINT, _sigint_ignored),
+        (signal.SIGTERM, _sigint_as_in_a_terminal),
+    ],
+)
 def test_a_signal_to_the_driver_alone_checkpoints_the_running_cell_and_stops(
-    tmp_path, signum
+    tmp_path, signum, start
 ) -> None:
     """`kill -INT PID` or `kill -TERM PID` of `karel experiment run` (not of its process
-    group, as a terminal's Ctrl-C would): the running cell saves a checkpoint, the queued one
-    never starts, and the command ends with 128 + signal."""
+    group, as a terminal's Ctrl-C would), also when the command inherited SIGINT ignored: the
+    running cell saves a checkpoint, the queued one never starts, and the command ends with
+    128 + signal."""
     from rl.experiments import CellState, load_experiment
 
     path = tmp_path / "long.toml"
@@ -229,7 +241,7 @@ def test_a_signal_to_the_driver_alone_checkpoints_the_running_cell_and_stops(
     command = [sys.executable, "-m", "karel_cli", "experiment", "run", str(path)]
     command += ["--store", str(store), "--workers", "1", "--no-progress"]
     driver = subprocess.Popen(command, stderr=subprocess.PIPE, text=True,
-                              preexec_fn=_sigint_as_in_a_terminal)  # fmt: skip
+                              preexec_fn=start)  # fmt: skip
     cells = list(load_experiment(path).cells())
     checkpoint = Store(store).cell_dir(cells[0].id) / "run" / "checkpoint.json"
     deadline = time.monotonic() + 180
