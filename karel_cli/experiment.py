@@ -1,7 +1,7 @@
 """`karel experiment run|add|status|merge|report|import`: grids, the results store, the report.
 
     karel experiment run FILE [--store DIR] [--backend local|ray] [--address ADDR] [--workers N]
-                              [--only LABEL] [--task TASK]
+                              [--only LABEL] [--task TASK] [--seed N]
     karel experiment add FILE... [--store DIR]
     karel experiment status FILE [--store DIR]
     karel experiment merge SOURCE [--into DIR] [--interrupted]
@@ -30,11 +30,12 @@ DEFAULT_STORE = "results"
 
 
 def _chosen_cells(experiment, args: argparse.Namespace) -> list:  # -> list[Cell]
-    """The experiment's cells that --only and --task keep (all of them by default)."""
+    """The experiment's cells that --only, --task and --seed keep (all of them by default)."""
     cells = list(experiment.cells())
     for flag, values, field in (
         ("--only", args.only, lambda c: c.label),
         ("--task", args.task, lambda c: c.params.get("task")),
+        ("--seed", args.seed, lambda c: c.params.get("seed")),
     ):
         if not values:
             continue
@@ -195,6 +196,9 @@ def _add_filters(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--task", action="append", metavar="TASK",
                         help="only the cells of this task (repeatable)")  # fmt: skip
+    parser.add_argument("--seed", action="append", metavar="N",
+                        help="only the cells of this seed (repeatable), e.g. to run a later "
+                        "seed before an earlier one")  # fmt: skip
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -106,7 +106,7 @@ def test_the_ray_backend_runs_the_same_cells(grid, tmp_path, capsys) -> None:
     assert json.loads((remote / "cells" / record["cell"]["id"] / "curve.json").read_text())
 
 
-def test_only_and_task_run_part_of_the_grid(grid, tmp_path, capsys) -> None:
+def test_only_task_and_seed_run_part_of_the_grid(grid, tmp_path, capsys) -> None:
     store = tmp_path / "store"
     args = ["experiment", "run", str(grid), "--store", str(store), "--no-progress"]
     assert main([*args, "--only", "HC", "--task", "Maze"]) == 0
@@ -116,6 +116,13 @@ def test_only_and_task_run_part_of_the_grid(grid, tmp_path, capsys) -> None:
     assert "2 done, 0 running, 0 interrupted, 4 missing" in capsys.readouterr().err
     assert main([*args, "--only", "SHC"]) == 2
     assert "not in tiny (it has: HC, random)" in capsys.readouterr().err
+    assert main([*args, "--task", "StairClimber", "--seed", "1"]) == 0  # random has seed 0 only
+    assert "1 cells ran" in capsys.readouterr().err
+    done = {(r["cell"]["params"]["task"], r["cell"]["params"]["seed"])
+            for r in Store(store).done_records()}  # fmt: skip
+    assert done == {("Maze", 0), ("Maze", 1), ("StairClimber", 1)}
+    assert main([*args, "--seed", "7"]) == 2
+    assert "--seed 7: not in tiny (it has: 0, 1)" in capsys.readouterr().err
 
 
 def test_seeds_first_runs_every_entry_and_task_of_a_seed_before_the_next_seed(
