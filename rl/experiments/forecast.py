@@ -2,9 +2,11 @@
 
 A missing cell is expected to take the mean wall time of the done cells that differ from it
 only in the seed. When none is done, it takes the longest of the done cells with the same
-method, settings and budget on another task or suite: rougher, since a run that solves its
-task stops early and one that does not spends the whole budget, so the longest is the likelier
-guess for a task not seen yet. When there is none either, it has no estimate. Entries' labels
+method, settings and budget on another task or suite, each scaled to its whole budget: a run
+that solves its task stops early (a DRL cell that solved at its first evaluation spent 51,200
+of its 2M steps) and one that does not spends the whole budget, so a done cell's time per unit
+of budget times the budget is the likelier guess for a task not seen yet. When there is none
+either, it has no estimate. Entries' labels
 play no part (two entries with the same settings share their cells).
 An interrupted search cell counts for the part of its budget its checkpoint has not spent
 (`Store.progress`; a run that solves early stops sooner, so this is an upper bound like the
@@ -82,6 +84,15 @@ def _wall_time(record: dict[str, Any]) -> float | None:
     return None if value is None else float(value)
 
 
+def _whole_budget_time(record: dict[str, Any], seconds: float) -> float:
+    """`seconds` scaled up to the cell's whole budget, where it stopped before spending it."""
+    budget = record["cell"].get("params", {}).get("budget")
+    spent = record.get("metrics", {}).get("evaluations")
+    if not budget or not spent or spent >= budget:
+        return seconds
+    return seconds * budget / spent
+
+
 def forecast(store: Store, cells: Iterable[Cell]) -> Forecast:
     """The expected time of the cells of `cells` that `store` does not hold as done."""
     by_task: dict[str, list[float]] = defaultdict(list)
@@ -94,7 +105,7 @@ def forecast(store: Store, cells: Iterable[Cell]) -> Forecast:
         if seconds is None or cell.kind == "aggregate":
             continue
         by_task[_task_key(cell)].append(seconds)
-        by_entry[_entry_key(cell)].append(seconds)
+        by_entry[_entry_key(cell)].append(_whole_budget_time(record, seconds))
     seconds, estimated, rough, unknown = 0.0, 0, 0, 0
     for cell in cells:
         if cell.id in done:

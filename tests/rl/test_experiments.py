@@ -154,9 +154,9 @@ def test_the_forecast_judges_missing_cells_by_done_cells_of_their_entry(tmp_path
     hc = {(c.params["task"], c.seed): c for c in cells if c.label == "HC"}
     store = Store(tmp_path)
 
-    def finish(cell, seconds: float) -> None:
-        store.write_done({"cell": cell.to_json(), "source": "ran",
-                          "metrics": {"wall_time": seconds}})  # fmt: skip
+    def finish(cell, seconds: float, evaluations: int = 200) -> None:
+        metrics = {"wall_time": seconds, "evaluations": evaluations}
+        store.write_done({"cell": cell.to_json(), "source": "ran", "metrics": metrics})
 
     assert forecast(store, cells).describe() == (
         "no estimate: none of the 8 cells left has a like cell done"
@@ -165,6 +165,9 @@ def test_the_forecast_judges_missing_cells_by_done_cells_of_their_entry(tmp_path
     finish(hc["StairClimber", 1], 30.0)
     # Maze's HC cells go by the longest StairClimber one; R's cells have nothing to go by.
     assert forecast(store, cells) == Forecast(2 * 30.0, 0, 2, 4)
+    # ... scaled to the whole budget of 200 where it solved early.
+    finish(hc["StairClimber", 1], 30.0, evaluations=50)
+    assert forecast(store, cells) == Forecast(2 * 120.0, 0, 2, 4)
     finish(hc["Maze", 0], 100.0)
     late = forecast(store, cells)
     assert late == Forecast(100.0, 1, 0, 4)
