@@ -260,7 +260,19 @@ def test_published_numbers_name_their_sources() -> None:
     assert rows["carvalho2024-hc-median"].value("Seeder") == 16723
 
 
-def test_the_committed_report_is_generated_from_the_committed_store(tmp_path) -> None:
+def test_the_committed_report_is_generated_from_the_committed_store(tmp_path, monkeypatch) -> None:
+    import matplotlib.pyplot as plt
+
+    from rl.experiments import figures
+
+    # The markdown is the check; rendering its 65 figures (three quarters of the time) is not,
+    # so each figure is closed unsaved and its file left empty (the figure tests draw theirs).
+    def close_unsaved(figure, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"")
+        plt.close(figure)
+
+    monkeypatch.setattr(figures, "_save", close_unsaved)
     store_copy = tmp_path / "results"
     shutil.copytree(ROOT / "results", store_copy)
     build_report(Store(store_copy), tmp_path / "docs", shown_store="results")
