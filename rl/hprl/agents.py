@@ -57,7 +57,8 @@ Presets, each with its source:
   coefficient). At 204,800 macro steps on five paired seeds it left fewer policies stuck on
   one composed program than `default-v1` (mean best evaluation return 0.82 against 0.47;
   README, `benchmarks/results/hprl_presets_*_entropy.json`), but it broke StairClimber seed 0,
-  which `default-v1` solves.
+  which `default-v1` solves. With the `state` observation its log-std grew without bound
+  (about 39 by 544k macro steps on TopOff, where an update overflowed; README, "Closed loop").
 
 A preset's values never change under its name once a grid cell has used it: an experiment
 cell's id hashes the preset's name, not its values (the cells of the first default were

@@ -113,9 +113,43 @@ class _HprlStrategy(Strategy):
 
     # -- the loop --------------------------------------------------------------------------
 
+    def _log_std_range(self) -> tuple[float, float] | None:
+        log_std = getattr(self.model.policy, "log_std", None)  # SAC's actor has none
+        if log_std is None or not torch.isfinite(log_std).all():
+            return None
+        return float(log_std.detach().min()), float(log_std.detach().max())
+
+    def _stop_if_diverged(
+        self, log_std: tuple[float, float] | None, error: Exception | None = None
+    ) -> None:
+        """A clear error, instead of torch's about a NaN tensor, once an update has left the
+        policy's weights non-finite: the run cannot go on. `log_std` is the range the chunk
+        started from. Seen on TopOff with the `state` observation and an entropy bonus
+        (`default-entropy`): once tanh saturates, a wider Gaussian no longer changes the
+        decoded programs, so only the bonus acts on the log-std, which grew to about 43
+        before an update overflowed (about 544k macro steps)."""
+        if all(torch.isfinite(p).all() for p in self.model.policy.parameters()):
+            return
+        spread = "" if log_std is None else (
+            f"; its log-std was {log_std[0]:.1f} to {log_std[1]:.1f} before this update"
+        )  # fmt: skip
+        raise KarelError(
+            f"training diverged at {self.model.num_timesteps:,} macro steps: an update left "
+            f"the policy's weights NaN or infinite{spread}. The run's last checkpoint is from "
+            "before it, but resuming repeats it; start again with another preset (one "
+            "without an entropy bonus: the entropy bonus can grow the log-std without bound "
+            "when tanh squashes the actions) or another seed"
+        ) from error
+
     def step(self) -> None:
         before = self.model.num_timesteps
-        self.model.learn(self._chunk(), reset_num_timesteps=False, progress_bar=False)
+        log_std = self._log_std_range()
+        try:
+            self.model.learn(self._chunk(), reset_num_timesteps=False, progress_bar=False)
+        except ValueError as error:  # torch's distributions refuse a NaN mean or spread
+            self._stop_if_diverged(log_std, error)
+            raise
+        self._stop_if_diverged(log_std)
         done = self.model.num_timesteps - before
         # The policy is scored as the chunk's macro steps are spent, so the budget used when
         # it solves counts the chunk that trained it; the curve gets its point also when this

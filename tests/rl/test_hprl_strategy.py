@@ -192,3 +192,19 @@ def test_sac_settings_reach_the_agent(monkeypatch):
     assert made.model.gradient_steps == 3 and made.model.tau == 0.02
     made.step()  # 2 steps of the 16 envs: the first fills the seed phase, the second trains
     assert made.model._n_updates == 3
+
+
+def test_a_diverged_update_stops_the_run_with_a_clear_error():
+    from karel_lang.errors import KarelError
+    from rl.hprl.strategy import HprlPPO
+
+    score = Evaluator("StairClimber", "hprl")
+    budget = BudgetedEvaluator(score, 10**6, max_return=float("inf"))
+    made = HprlPPO(HprlPPO.Config(), score.search_problem(), budget, np.random.default_rng(0))
+    made.start()
+    with torch.no_grad():  # as an overflowing update leaves them
+        made.model.policy.action_net.weight.fill_(float("nan"))
+    with pytest.raises(KarelError, match="training diverged at 0 macro steps") as caught:
+        made.step()
+    assert "log-std was -0.8 to -0.8 before this update" in str(caught.value)
+    assert isinstance(caught.value.__cause__, ValueError)  # torch's own, kept as the cause
