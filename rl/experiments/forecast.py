@@ -6,8 +6,8 @@ method, settings and budget on another task or suite, each scaled to its whole b
 that solves its task stops early (a DRL cell that solved at its first evaluation spent 51,200
 of its 2M steps) and one that does not spends the whole budget, so a done cell's time per unit
 of budget times the budget is the likelier guess for a task not seen yet. When there is none
-either, it has no estimate. Entries' labels
-play no part (two entries with the same settings share their cells).
+either, it has no estimate. Entries' labels play no part (two entries with the same settings
+share their cells).
 An interrupted search cell counts for the part of its budget its checkpoint has not spent
 (`Store.progress`; a run that solves early stops sooner, so this is an upper bound like the
 rest). The wall times are those the cells recorded, so they carry whatever load the machine had

@@ -131,7 +131,7 @@ class _HprlStrategy(Strategy):
         if all(torch.isfinite(p).all() for p in self.model.policy.parameters()):
             return
         spread = "" if log_std is None else (
-            f"; its log-std was {log_std[0]:.1f} to {log_std[1]:.1f} before this update"
+            f"; its log-std was {log_std[0]:.1f} to {log_std[1]:.1f} when this chunk began"
         )  # fmt: skip
         raise KarelError(
             f"training diverged at {self.model.num_timesteps:,} macro steps: an update left "

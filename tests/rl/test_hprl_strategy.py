@@ -13,10 +13,11 @@ import pytest
 import torch
 
 from karel_cli import main
+from karel_lang.errors import KarelError
 from karel_lang.parser import parse_any
 from rl.evaluate import Evaluator, evaluate
 from rl.hprl.agents import PPO_PRESETS, SAC_PRESETS
-from rl.hprl.strategy import HprlSAC
+from rl.hprl.strategy import HprlPPO, HprlSAC
 from synth.api import get_strategy
 from synth.evaluator import BudgetedEvaluator
 from synth.runner import RunSpec, run_search
@@ -195,9 +196,6 @@ def test_sac_settings_reach_the_agent(monkeypatch):
 
 
 def test_a_diverged_update_stops_the_run_with_a_clear_error():
-    from karel_lang.errors import KarelError
-    from rl.hprl.strategy import HprlPPO
-
     score = Evaluator("StairClimber", "hprl")
     budget = BudgetedEvaluator(score, 10**6, max_return=float("inf"))
     made = HprlPPO(HprlPPO.Config(), score.search_problem(), budget, np.random.default_rng(0))
@@ -206,5 +204,5 @@ def test_a_diverged_update_stops_the_run_with_a_clear_error():
         made.model.policy.action_net.weight.fill_(float("nan"))
     with pytest.raises(KarelError, match="training diverged at 0 macro steps") as caught:
         made.step()
-    assert "log-std was -0.8 to -0.8 before this update" in str(caught.value)
+    assert "log-std was -0.8 to -0.8 when this chunk began" in str(caught.value)
     assert isinstance(caught.value.__cause__, ValueError)  # torch's own, kept as the cause
