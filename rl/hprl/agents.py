@@ -59,6 +59,12 @@ Presets, each with its source:
   README, `benchmarks/results/hprl_presets_*_entropy.json`), but it broke StairClimber seed 0,
   which `default-v1` solves. With the `state` observation its log-std grew without bound
   (about 39 by 544k macro steps on TopOff, where an update overflowed; README, "Closed loop").
+- `default-bounded-std` (PPO only): `default` with its learned log-std kept within [-1.6,
+  -0.8] (sigma 0.20 to 0.45 before tanh; `log_std_bounds`). Why: in `state` mode `default`'s
+  log-std fell to about -2.6 on TopOff's seeds 1 and 2, which then stopped improving, and an
+  entropy bonus instead grew it without bound. The floor keeps the spread at which samples
+  around a TopOff solution still score 0.37 on average (`benchmarks/hprl_basin.py`); the
+  ceiling is `default`'s initial spread, matched to the VAE's program embeddings.
 
 A preset's values never change under its name once a grid cell has used it: an experiment
 cell's id hashes the preset's name, not its values (the cells of the first default were
@@ -210,6 +216,12 @@ class PPOSettings:
     solution is"); no preset uses it."""
     log_std_decay_steps: int = 1_000_000
     """Macro steps over which a scheduled log-std reaches `log_std_final`."""
+    log_std_bounds: tuple[float, float] | None = None
+    """None: a learned log-std may go anywhere. (low, high): after every optimiser step each
+    dimension of the learned log-std is clamped into [low, high] (projected gradient descent),
+    so it can neither collapse (the `state` runs of `default` fell to about -2.6, sigma 0.07,
+    and stopped exploring) nor grow until tanh saturates (`default-entropy` in `state` mode
+    overflowed at about 43)."""
 
     def for_task(self, task: str) -> PPOSettings:
         """OneStroke takes its own entropy coefficient."""
@@ -258,6 +270,7 @@ PPO_PRESETS["default"] = replace(PPO_PRESETS["default-v1"], clip_range_vf=None)
 PPO_PRESETS["default-entropy"] = replace(
     PPO_PRESETS["default-v1"], ent_coef=0.05, ent_coef_one_stroke=0.05
 )
+PPO_PRESETS["default-bounded-std"] = replace(PPO_PRESETS["default"], log_std_bounds=(-1.6, -0.8))
 SAC_PRESETS: dict[str, SACSettings] = {
     "hprl-code": SACSettings(learning_rate=1e-4),
     "hprl-paper": SACSettings(
@@ -339,9 +352,21 @@ def _algorithm(*, recurrent: bool, authors: bool) -> type:
 
 
 def _fix_log_std(model: Any, settings: PPOSettings) -> Any:
-    """Freeze the log-std when the preset says so (Adam skips a parameter without gradient)."""
+    """Freeze the log-std when the preset says so (Adam skips a parameter without gradient),
+    or keep it within the preset's bounds after every optimiser step. The hook stays on the
+    optimiser when a resume loads its state, so a resumed run is bounded too."""
+    log_std = model.policy.log_std
     if not settings.learn_log_std or settings.log_std_final is not None:
-        model.policy.log_std.requires_grad_(False)
+        log_std.requires_grad_(False)
+    elif settings.log_std_bounds is not None:
+        low, high = settings.log_std_bounds
+
+        def clamp(*_: Any) -> None:
+            with torch.no_grad():
+                log_std.clamp_(low, high)
+
+        clamp()
+        model.policy.optimizer.register_step_post_hook(clamp)
     return model
 
 

@@ -302,7 +302,7 @@ class _Common:
     preset: str = option(
         "default",
         "hyper-parameters: default, hprl-code, hprl-paper or (PPO only) default-v1, "
-        "default-entropy (rl/hprl/agents.py gives each one's source)",
+        "default-entropy, default-bounded-std (rl/hprl/agents.py gives each one's source)",
     )
     horizon: int = option(5, "sub-programs per episode (HPRL: 5)")
     reward: str = option("dense", "dense or episodic (the paper's ablation)")
