@@ -230,9 +230,12 @@ def _search_detail(
     config = ", ".join(f"{k}={v}" for k, v in entry.config.items()) or "defaults"
     doc.text(f"`{entry.method}` ({config}); seeds {_seed_text(entry.seeds)}.")
     if all(g.status == MISSING for g in chosen):
+        # The report reads done cells only; an interrupted cell is still "not done" here.
+        grid = f"experiments/{experiment.name}.toml"
         doc.text(
-            f"Not run yet: all {sum(g.expected for g in chosen)} cells missing "
-            f"(`karel experiment run experiments/{experiment.name}.toml`)."
+            f"No cell done yet, of {sum(g.expected for g in chosen)} (`karel experiment status "
+            f"{grid}` tells the missing from the interrupted; `karel experiment run {grid}` "
+            "runs or resumes them)."
         )
         return
     checkpoints = [c for c in experiment.checkpoints if c <= budget]
