@@ -135,12 +135,20 @@ class _Sources:
 
 def _mean_std(group: Group, digits: int, sources: _Sources, scale: float = 1.0) -> str:
     if group.status == MISSING or group.mean is None:
-        return "missing"
+        return "missing" + (f" ({group.unfinished} unfinished)" if group.unfinished else "")
     text = f"{scale * group.mean:.{digits}f} ± {scale * (group.std or 0):.{digits}f}"
-    text += f" (n={group.n})" if group.status != PARTIAL else f" (n={group.n} of {group.expected})"
+    text += f" ({_seeds_counted(group)})"
     if group.status == IMPORTED and group.source:
         text += f" †{sources.ref(group.source, group.source)}"
     return text
+
+
+def _seeds_counted(group: Group) -> str:
+    """`n=2`, or for a partial entry `n=1 of 3`, with its unfinished seeds when there are."""
+    if group.status != PARTIAL:
+        return f"n={group.n}"
+    text = f"n={group.n} of {group.expected}"
+    return text + (f"; {group.unfinished} unfinished" if group.unfinished else "")
 
 
 def _published(row: PublishedRow, key: str | int, digits: int, scale: float = 1.0) -> str:
@@ -195,7 +203,12 @@ def _search_section(
                     cells.append(_published(row, task, 2))
                     copied_seen |= row.provenance_of(task) == "copied"
         table.append(cells)
-    doc.text("Final return, mean ± std over seeds (n: seeds):")
+    legend = "Final return, mean ± std over seeds (n: seeds"
+    if any(g.unfinished for g in entries):
+        legend += (
+            "; unfinished: seeds started and not done, interrupted or running, not in the mean"
+        )
+    doc.text(legend + "):")
     doc.table(header, table)
     if copied_seen:
         doc.text("\\* copied by the paper's authors from an earlier paper (see its source).")
@@ -230,12 +243,14 @@ def _search_detail(
     config = ", ".join(f"{k}={v}" for k, v in entry.config.items()) or "defaults"
     doc.text(f"`{entry.method}` ({config}); seeds {_seed_text(entry.seeds)}.")
     if all(g.status == MISSING for g in chosen):
-        # The report reads done cells only; an interrupted cell is still "not done" here.
+        # The numbers come from done cells only; unfinished ones are counted, not scored.
         grid = f"experiments/{experiment.name}.toml"
+        unfinished = sum(g.unfinished for g in chosen)
         doc.text(
-            f"No cell done yet, of {sum(g.expected for g in chosen)} (`karel experiment status "
-            f"{grid}` tells the missing from the interrupted; `karel experiment run {grid}` "
-            "runs or resumes them)."
+            f"No cell done yet, of {sum(g.expected for g in chosen)}"
+            + (f"; {unfinished} unfinished (interrupted or running)" if unfinished else "")
+            + f". `karel experiment status {grid}` lists them; `karel experiment run {grid}` "
+            "runs the missing and resumes the interrupted."
         )
         return
     checkpoints = [c for c in experiment.checkpoints if c <= budget]
@@ -455,7 +470,7 @@ def _reconstruction_section(doc: _Doc, experiment: Experiment, entries: list[Gro
 
 
 def _pct(mean: float, std: float, group: Group) -> str:
-    n = f"n={group.n}" if group.status != PARTIAL else f"n={group.n} of {group.expected}"
+    n = _seeds_counted(group)
     return f"{100 * mean:.2f}% ± {100 * std:.2f} ({n})"
 
 

@@ -5,6 +5,9 @@ latent) of a VAE experiment, or one (model entry, target length) of a reconstruc
 experiment. It is `ran` when every seed's cell is done, `imported` when no
 complete set of cells is there but an imported aggregate of exactly those seeds is, `partial`
 when some seeds are done (the numbers then cover only those, and say so), `missing` otherwise.
+A group also counts its unfinished cells, started and not done (interrupted: a checkpoint is
+there; or running now): their numbers never enter the mean, but the report says how many seeds
+are on the way.
 Standard deviations are over seeds, population form (divide by n), as the earlier benchmark
 scripts computed them.
 """
@@ -18,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rl.experiments.spec import Cell, Experiment
-from rl.experiments.store import Store
+from rl.experiments.store import CellState, Store
 
 __all__ = ["Group", "best_at", "groups"]
 
@@ -47,6 +50,7 @@ class Group:
     expected: int  # seeds the experiment asks for
     status: str = MISSING
     n: int = 0
+    unfinished: int = 0  # cells started and not done: interrupted or running
     mean: float | None = None
     std: float | None = None
     metrics: dict[str, Any] = field(default_factory=dict)
@@ -128,6 +132,9 @@ def groups(store: Store, experiment: Experiment) -> list[Group]:
         group = Group(experiment.name, label, params, expected=len(cells))
         records = [r for r in (store.read_done(c.id) for c in cells) if r is not None]
         group.records = records
+        group.unfinished = sum(
+            store.state(c) in (CellState.INTERRUPTED, CellState.RUNNING) for c in cells
+        )
         group.curves = [
             c for c in (_read_curve(store, r["cell"]["id"]) for r in records) if c is not None
         ]

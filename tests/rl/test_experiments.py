@@ -231,6 +231,35 @@ def test_partial_groups_say_how_many_seeds(tmp_path) -> None:
     text = (tmp_path / "report" / "results.md").read_text(encoding="utf-8")
     assert "(n=1 of 2)" in text
     assert "\nStairClimber | missing |" in text
+    assert "unfinished" not in text
+    # Interrupted cells are counted beside the done ones, never scored.
+    maze_1, stair_0 = cells_of(experiment, "Maze")[1], cells_of(experiment, "StairClimber")[0]
+    _stopped_run(store, maze_1)
+    _stopped_run(store, stair_0)
+    entries = {g.key["task"]: g for g in groups(store, experiment)}
+    assert (entries["Maze"].n, entries["Maze"].unfinished) == (1, 1)
+    assert (entries["StairClimber"].status, entries["StairClimber"].unfinished) == (MISSING, 1)
+    assert entries["Maze"].mean == store.read_done(cells[0].id)["metrics"]["final_return"]
+    build_report(store, tmp_path / "report")
+    text = (tmp_path / "report" / "results.md").read_text(encoding="utf-8")
+    assert "(n=1 of 2; 1 unfinished)" in text
+    assert "\nStairClimber | missing (1 unfinished) |" in text
+    assert "unfinished: seeds started and not done" in text
+
+
+def test_an_entry_with_no_done_cell_counts_its_unfinished_ones(tmp_path) -> None:
+    experiment = parse_experiment(TINY)
+    store = Store(tmp_path)
+    store.save_experiment(experiment)
+    _stopped_run(store, cells_of(experiment, "Maze")[0])
+    build_report(store, tmp_path / "report")
+    text = (tmp_path / "report" / "results.md").read_text(encoding="utf-8")
+    assert "No cell done yet, of 4; 1 unfinished (interrupted or running)." in text
+    assert "`karel experiment status experiments/tiny.toml` lists them" in text
+
+
+def cells_of(experiment, task: str) -> list:
+    return [c for c in experiment.cells() if c.params["task"] == task]
 
 
 def test_every_shipped_experiment_parses_and_compares_with_known_rows() -> None:
