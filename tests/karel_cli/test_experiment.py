@@ -89,17 +89,24 @@ def test_run_status_and_report_on_the_local_backend(grid, tmp_path, capsys) -> N
 
 
 def test_the_ray_backend_runs_the_same_cells(grid, tmp_path, capsys) -> None:
-    pytest.importorskip("ray", reason="the ray backend needs pip install 'karel-prl[ray]'")
+    ray = pytest.importorskip("ray", reason="the ray backend needs pip install 'karel-prl[ray]'")
     local, remote = tmp_path / "local", tmp_path / "ray"
     assert main(["experiment", "run", str(grid), "--store", str(local), "--no-progress"]) == 0
     args = ["experiment", "run", str(grid), "--store", str(remote), "--no-progress"]
     held = next(load_experiment(grid).cells())
     capsys.readouterr()
-    with hold_cell(Store(remote).cell_dir(held.id)):  # another run holds it: Ray skips it
+    # Both runs join one local instance (the backend leaves an instance it did not start
+    # running): starting Ray and its workers is most of this test's time.
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        with hold_cell(Store(remote).cell_dir(held.id)):  # another run holds it: Ray skips it
+            assert main([*args, "--backend", "ray", "--workers", "2"]) == 0
+        assert f"cell {held.id} skipped: another run is running it" in capsys.readouterr().err
         assert main([*args, "--backend", "ray", "--workers", "2"]) == 0
-    assert f"cell {held.id} skipped: another run is running it" in capsys.readouterr().err
-    assert main([*args, "--backend", "ray", "--workers", "2"]) == 0
-    assert "1 cells ran; all 6 done" in capsys.readouterr().err
+        assert "1 cells ran; all 6 done" in capsys.readouterr().err
+        assert ray.is_initialized()  # neither run shut down the instance it joined
+    finally:
+        ray.shutdown()
     assert _results(remote) == _results(local) and len(_results(local)) == 6
     record = next(Store(remote).done_records())
     assert record["provenance"]["backend"] == "ray"
