@@ -88,7 +88,12 @@ def test_run_status_and_report_on_the_local_backend(grid, tmp_path, capsys) -> N
     assert "figures/" not in page  # the HTML stands alone
 
 
-def test_the_ray_backend_runs_the_same_cells(grid, tmp_path, capsys) -> None:
+# Ray starts its workers at niceness 15 (its `worker_niceness`), so beside the other pytest
+# worker they got a sliver of a core: importing the project took 45 s in one instead of 2 s.
+RAY_AT_NORMAL_PRIORITY = {"RAY_worker_niceness": "0"}
+
+
+def test_the_ray_backend_runs_the_same_cells(grid, tmp_path, capsys, monkeypatch) -> None:
     ray = pytest.importorskip("ray", reason="the ray backend needs pip install 'karel-prl[ray]'")
     local, remote = tmp_path / "local", tmp_path / "ray"
     assert main(["experiment", "run", str(grid), "--store", str(local), "--no-progress"]) == 0
@@ -97,6 +102,8 @@ def test_the_ray_backend_runs_the_same_cells(grid, tmp_path, capsys) -> None:
     capsys.readouterr()
     # Both runs join one local instance (the backend leaves an instance it did not start
     # running): starting Ray and its workers is most of this test's time.
+    for name, value in RAY_AT_NORMAL_PRIORITY.items():
+        monkeypatch.setenv(name, value)
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         with hold_cell(Store(remote).cell_dir(held.id)):  # another run holds it: Ray skips it
@@ -183,6 +190,7 @@ def ray_cluster(tmp_path: Path):
     command += ["--disable-usage-stats", "--temp-dir", temp]
     with log.open("w") as out:
         head = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT,
+                                env={**os.environ, **RAY_AT_NORMAL_PRIORITY},
                                 start_new_session=True)  # fmt: skip
     try:
         deadline = time.monotonic() + 120
