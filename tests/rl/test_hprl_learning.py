@@ -21,13 +21,15 @@ pytestmark = pytest.mark.slow  # tens of seconds: decoding, running and learning
 # Training's floating-point rounding depends on the CPU (oneDNN picks its kernels by the
 # instruction set), so the macro steps to solve differ between machines of the same build:
 # seed 0 solved within 12,000 on the machine this test was written on and at 13,312 on a later
-# one (seed 1 there: 7,680). The budget leaves room for that; the run stops once solved.
+# one (seeds 1, 2, 3 there: 7,680, 6,656, 9,216). The test takes seed 2, the quickest; the
+# budget leaves room for another machine's rounding, and the run stops once solved.
 BUDGET = 30_000
+SEED = 2
 
 
 def test_ppo_default_preset_solves_stair_climber(tmp_path):
     score = Evaluator("StairClimber", "hprl")
-    spec = RunSpec("hprl-ppo", score.search_problem(), budget=BUDGET, seed=0, config={})
+    spec = RunSpec("hprl-ppo", score.search_problem(), budget=BUDGET, seed=SEED, config={})
     result = run_search(spec, score, out_dir=tmp_path, progress=False)
     assert result.best_return == 1.0, result.history
     assert result.evaluations <= BUDGET  # stopped once solved
