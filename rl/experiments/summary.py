@@ -132,8 +132,11 @@ def groups(store: Store, experiment: Experiment) -> list[Group]:
         group = Group(experiment.name, label, params, expected=len(cells))
         records = [r for r in (store.read_done(c.id) for c in cells) if r is not None]
         group.records = records
+        done = {r["cell"]["id"] for r in records}  # their done.json is read already
         group.unfinished = sum(
-            store.state(c) in (CellState.INTERRUPTED, CellState.RUNNING) for c in cells
+            store.state(c) in (CellState.INTERRUPTED, CellState.RUNNING)
+            for c in cells
+            if c.id not in done
         )
         group.curves = [
             c for c in (_read_curve(store, r["cell"]["id"]) for r in records) if c is not None
