@@ -64,17 +64,17 @@ class Forecast:
 
 
 def _key(cell: Cell, *dropped: str) -> str:
-    """What a cell is, less the params `dropped`."""
-    kept = {k: v for k, v in cell.params.items() if k not in dropped}
+    """What a cell is, whatever its seed, less the params `dropped`."""
+    kept = {k: v for k, v in cell.across_seeds.items() if k not in dropped}
     return json.dumps([cell.kind, kept], sort_keys=True)
 
 
 def _task_key(cell: Cell) -> str:
-    return _key(cell, "seed")
+    return _key(cell)
 
 
 def _entry_key(cell: Cell) -> str:
-    return _key(cell, "seed", "suite", "task")
+    return _key(cell, "suite", "task")
 
 
 def _wall_time(record: dict[str, Any]) -> float | None:

@@ -95,6 +95,17 @@ class Cell:
     def seed(self) -> int:
         return int(self.params["seed"])
 
+    @property
+    def across_seeds(self) -> dict[str, Any]:
+        """`params` less what changes from one seed to the next: the seed and, for a cell that
+        distils a teacher cell of the grid, that teacher's run (each seed has its own). The
+        cells of one table entry are the cells equal in it."""
+        kept = {k: v for k, v in self.params.items() if k != "seed"}
+        config = kept.get("config")
+        if self.requires and isinstance(config, dict) and "teacher" in config:
+            kept["config"] = {k: v for k, v in config.items() if k != "teacher"}
+        return kept
+
     def to_json(self) -> dict[str, Any]:
         data = {"kind": self.kind, "params": self.params, "label": self.label, "id": self.id}
         if self.requires:  # (absent otherwise, as in the cells made before it existed)

@@ -122,13 +122,13 @@ def groups(store: Store, experiment: Experiment) -> list[Group]:
         cell = record["cell"]
         if cell["kind"] == "aggregate":
             aggregates[_aggregate_key(cell["params"])] = record
-    by_group: dict[tuple, list[Cell]] = {}
+    by_group: dict[tuple[str, str], list[Cell]] = {}
     for cell in experiment.cells():
-        key = tuple(sorted((k, json.dumps(v)) for k, v in cell.params.items() if k != "seed"))
+        key = json.dumps(cell.across_seeds, sort_keys=True)
         by_group.setdefault((cell.label, key), []).append(cell)
     result: list[Group] = []
     for (label, _), cells in by_group.items():
-        params = {k: v for k, v in cells[0].params.items() if k != "seed"}
+        params = cells[0].across_seeds
         group = Group(experiment.name, label, params, expected=len(cells))
         records = [r for r in (store.read_done(c.id) for c in cells) if r is not None]
         group.records = records

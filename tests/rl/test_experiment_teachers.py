@@ -15,8 +15,10 @@ from karel_lang.errors import KarelError
 from rl.evaluate import Evaluator
 from rl.experiments import RunOptions, Store, parse_experiment
 from rl.experiments.backends import _Releases, run_cells
+from rl.experiments.forecast import Forecast, forecast
 from rl.experiments.spec import Cell
 from rl.experiments.store import CellBusy
+from rl.experiments.summary import RAN, groups
 from synth.runner import RunSpec, run_search
 
 # One small DRL teacher (4,096 steps) and one VIPER iteration of 2,048 steps from it.
@@ -158,3 +160,21 @@ def test_a_teacher_entry_must_run_the_seeds_of_its_viper_cells() -> None:
     text = TEACHERS.replace("budget = 2048\n", "budget = 2048\nseeds = [1, 2]\n")
     with pytest.raises(KarelError, match=r"does not run seed\(s\) 2"):
         parse_experiment(text, "teachers.toml")
+
+
+def test_the_seeds_of_a_viper_entry_are_one_table_entry_though_their_teachers_differ(
+    tmp_path,
+) -> None:
+    experiment = parse_experiment(TEACHERS.replace("seeds = [1]", "seeds = [0, 1, 2]"))
+    vipers = [c for c in experiment.cells() if c.label == "VIPER"]
+    assert len({c.params["config"]["teacher"] for c in vipers}) == 3  # a teacher per seed
+    store = Store(tmp_path)
+    for cell, final in zip(vipers, (0.8, 0.6, 0.6), strict=True):
+        metrics = {"final_return": final, "evaluations": 2048, "wall_time": 10.0}
+        store.write_done({"cell": cell.to_json(), "source": "ran", "metrics": metrics})
+    (entry,) = [g for g in groups(store, experiment) if g.label == "VIPER"]
+    assert (entry.status, entry.n, entry.expected) == (RAN, 3, 3)
+    assert entry.mean == pytest.approx(2 / 3)
+    assert "teacher" not in entry.key["config"]
+    # The DRL cells are missing, and judged by nothing: the VIPER seeds are all done.
+    assert forecast(store, experiment.cells()) == Forecast(0.0, 0, 0, 3)
